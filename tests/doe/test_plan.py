@@ -54,13 +54,17 @@ def test_maximin_beats_plain_lhs():
     assert np.allclose(u, best)
 
 
-@pytest.mark.parametrize("name", ["maf", "calibration"])
+@pytest.mark.parametrize("name", ["maf", "maf_reference", "burn", "calibration"])
 def test_bundled_plans_respect_constraints(name):
     spec = load_plan(name)
     table = spec.sample(300, seed=1)
     assert len(table) == 300
+    blocked_fast = sum(r["cmv"] == "blocked" and r["rpm"] > 3000 for r in table.rows)
+    if name.startswith("maf"):  # Table 3-2 / Fig. 3-9: blocked CMV at every speed
+        assert blocked_fast > 30
+    else:  # calibration use (SYSTEM.md §6.6): blocked CMV only up to 3000 rpm
+        assert blocked_fast == 0
     for r in table.rows:
-        assert r["cmv"] == "unblocked" or r["rpm"] <= 3000
         for k, f in spec.factors.items():
             if f.kind == "continuous":
                 assert f.low <= r[k] <= f.high
@@ -68,6 +72,19 @@ def test_bundled_plans_respect_constraints(name):
     if name == "maf":
         assert all(r["spark_btdc"] == "mbt" for r in table.rows)
         assert spec.factors["p_amb_kpa"].low == pytest.approx(0.7 * 101.325, abs=0.1)
+    if name in ("maf_reference", "burn"):
+        assert all(r["p_amb_kpa"] == 101.325 for r in table.rows)
+
+
+def test_log_scale_factor_is_log_uniform():
+    spec = parse_plan({"name": "t", "factors": {
+        "d": {"kind": "continuous", "low": 0.3, "high": 4.2, "scale": "log"}}})
+    x = np.array([r["d"] for r in spec.sample(400, seed=0).rows])
+    u = np.log(x / 0.3) / np.log(4.2 / 0.3)  # one point per 1/400 stratum of ln x
+    np.testing.assert_array_equal(np.sort(np.floor(u * 400)), np.arange(400))
+    with pytest.raises(ValueError, match=r"factors.d.scale: 'log': needs a continuous factor"):
+        parse_plan({"name": "t", "factors": {
+            "d": {"kind": "continuous", "low": 0.0, "high": 4.2, "scale": "log"}}})
 
 
 def test_load_fraction_gives_even_bmep_in_percent_of_full_load():

@@ -20,6 +20,9 @@ Sampling. Every factor (categorical ones too) is one dimension of a unit design 
 [0, 1)^d, mapped per factor: continuous ``low + u (high - low)``; integer
 ``floor(low + u (high - low + 1))`` (each integer of ``low..high`` gets an equal share of the
 strata); categorical ``levels[floor(u · n_levels)]`` (the LHS stratum picks the level).
+A continuous factor with ``scale = "log"`` maps to ``low · (high/low)^u`` (log-uniform: equal
+strata in ln x; used for the throttle diameter, whose effect on MAP is strongest at small
+openings, so that the sampled loads are spread more evenly).
 
 * ``lhs`` — maximin Latin hypercube: ``N_CANDIDATES`` LHS designs are drawn (candidate 0 is
   exactly ``qmc.LatinHypercube(d, seed=np.random.default_rng(seed))``, the others use
@@ -86,7 +89,7 @@ __all__ = [
     "read_plan_table",
 ]
 
-BUNDLED_PLANS = ("calibration", "maf")
+BUNDLED_PLANS = ("burn", "calibration", "maf", "maf_reference")
 N_CANDIDATES = 50  # LHS candidates for the maximin selection
 _MAX_GROW = 40  # rejection: at most this many enlargements of the oversampled design
 _MAX_POINTS = 2_000_000
@@ -110,6 +113,7 @@ class Factor(BaseModel):
     high: float | None = None
     levels: list[Scalar] | None = None
     n_levels: int | None = None
+    scale: Literal["linear", "log"] = "linear"
 
 
 class Constraint(BaseModel):
@@ -151,6 +155,9 @@ class PlanSpec(BaseModel):
     def canonical_json(self) -> str:
         """Order-preserving canonical JSON of the plan (factor order matters for sampling)."""
         d = self.model_dump(mode="json")
+        for v in d["factors"].values():  # the default scale is left out: older plans keep
+            if v.get("scale") == "linear":  # their hash
+                del v["scale"]
         d["factors"] = [[k, v] for k, v in d["factors"].items()]
         d["fixed"] = sorted(d["fixed"].items())
         return json.dumps(d, sort_keys=True, separators=(",", ":"))
@@ -191,7 +198,9 @@ class PlanSpec(BaseModel):
         out = {}
         for j, (name, f) in enumerate(self.factors.items()):
             x = u[:, j]
-            if f.kind == "continuous":
+            if f.kind == "continuous" and f.scale == "log":
+                out[name] = f.low * (f.high / f.low) ** x
+            elif f.kind == "continuous":
                 out[name] = f.low + x * (f.high - f.low)
             elif f.kind == "integer":
                 lo, hi = int(f.low), int(f.high)
@@ -406,6 +415,8 @@ def _check_factor(name: str, f: Factor, method: str) -> None:
                              "list of levels")
         if len(set(map(repr, f.levels))) != len(f.levels):
             raise ValueError(f"{p}.levels: {f.levels!r}: levels must be distinct")
+        if f.scale != "linear":
+            raise ValueError(f"{p}.scale: {f.scale!r}: not allowed for a categorical factor")
         for key in ("low", "high", "n_levels"):
             if getattr(f, key) is not None:
                 raise ValueError(f"{p}.{key}: {getattr(f, key)!r}: not allowed for a "
@@ -417,6 +428,9 @@ def _check_factor(name: str, f: Factor, method: str) -> None:
             raise ValueError(f"{p}.{key}: {v!r}: a {f.kind} factor needs a finite {key}")
     if f.low >= f.high:
         raise ValueError(f"{p}.low: {f.low!r}: must be < high ({f.high!r})")
+    if f.scale == "log" and (f.kind != "continuous" or f.low <= 0.0):
+        raise ValueError(f"{p}.scale: 'log': needs a continuous factor with low > 0 "
+                         f"(kind {f.kind!r}, low {f.low!r})")
     if f.kind == "integer" and (f.low != int(f.low) or f.high != int(f.high)):
         raise ValueError(f"{p}.low: {f.low!r}: an integer factor needs whole low/high "
                          f"(high = {f.high!r})")

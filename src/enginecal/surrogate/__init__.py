@@ -1,0 +1,34 @@
+"""Neural-network surrogates (dissertation §3.3–3.5, SYSTEM.md §6.4).
+
+* :class:`MLPSurrogate` — tanh–tanh–linear MLP, Levenberg–Marquardt on msereg (3-2),
+  restarts, optional early stopping, analytic input gradients, validity domain.
+* :func:`structure_search` — the systematic procedure of Fig. 3-6.
+* :func:`save_model` / :func:`load_model` (JSON or NPZ, never pickle) and
+  :func:`export_onnx`.
+"""
+
+from enginecal.surrogate.domain import ValidityDomain
+from enginecal.surrogate.mlp import MLPSurrogate, TrainingRecord
+from enginecal.surrogate.search import (
+    ErrorCriterion,
+    SearchResult,
+    error_metrics,
+    split_indices,
+    structure_search,
+)
+from enginecal.surrogate.store import export_onnx, load_model, model_from_dict, save_model
+
+__all__ = [
+    "ErrorCriterion",
+    "MLPSurrogate",
+    "SearchResult",
+    "TrainingRecord",
+    "ValidityDomain",
+    "error_metrics",
+    "export_onnx",
+    "load_model",
+    "model_from_dict",
+    "save_model",
+    "split_indices",
+    "structure_search",
+]

@@ -1,0 +1,212 @@
+"""Tables in, checked matrices out: the one validation layer in front of every surrogate.
+
+Inputs arrive as an (N, i) array or as a table (dict of columns, pyarrow Table, pandas
+DataFrame, or a CSV/Parquet file read by :func:`read_table`). Text columns are categorical
+inputs coded 0, 1, …; the CMV keeps the SYSTEM.md §4 order (``unblocked`` = 0,
+``blocked`` = 1) so that every model codes it the same way. Every problem is a ValueError
+with one line ``<field>: <value>: <what is allowed>``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["KNOWN_CATEGORIES", "as_matrix", "check_training_data", "columns_of", "read_table",
+           "structure_string"]
+
+KNOWN_CATEGORIES: dict[str, tuple[str, ...]] = {"cmv": ("unblocked", "blocked")}
+"""Fixed level order of known categorical inputs (code = index)."""
+
+
+def structure_string(n_in: int, h1: int, h2: int, n_out: int = 1) -> str:
+    """The dissertation's notation ``i-h1-h2-o`` (§3.5.2)."""
+    return f"{n_in}-{h1}-{h2}-{n_out}"
+
+
+def read_table(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a CSV or Parquet file as numpy arrays (text columns as object arrays)."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"data: {str(p)!r}: file not found")
+    ext = p.suffix.lower()
+    try:
+        if ext == ".parquet":
+            table = pq.read_table(p)
+        elif ext == ".csv":
+            table = pacsv.read_csv(p)
+        else:
+            raise ValueError(f"data: {str(p)!r}: unknown extension {ext!r}: use .parquet or .csv")
+    except ValueError:
+        raise
+    except Exception as exc:  # pyarrow's own errors carry several lines
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"data: {str(p)!r}: cannot be read: {msg}") from None
+    return columns_of(table)
+
+
+def columns_of(X) -> dict[str, np.ndarray]:
+    """A table as ``{name: array}`` (dict, pyarrow Table/RecordBatch or pandas DataFrame)."""
+    if hasattr(X, "column_names") and hasattr(X, "column"):  # pyarrow
+        return {n: _np(X.column(n).to_pylist()) for n in X.column_names}
+    if hasattr(X, "columns") and hasattr(X, "to_numpy") and hasattr(X, "__getitem__"):
+        return {str(n): _np(list(X[n])) for n in X.columns}  # pandas
+    if isinstance(X, Mapping):
+        return {str(k): _np(v) for k, v in X.items()}
+    raise ValueError(f"X: {type(X).__name__}: expected an array or a table of columns")
+
+
+def _np(values) -> np.ndarray:
+    a = np.asarray(values if not np.isscalar(values) else [values])
+    if a.dtype.kind in "OUS":
+        if all(v is None or isinstance(v, int | float | np.number) for v in a.ravel()):
+            return np.array([np.nan if v is None else float(v) for v in a.ravel()])
+        return a.astype(object)
+    return a
+
+
+def _is_table(X) -> bool:
+    return isinstance(X, Mapping) or hasattr(X, "column_names") or (
+        hasattr(X, "columns") and hasattr(X, "to_numpy"))
+
+
+def _encode(name: str, col: np.ndarray, levels: Sequence[str] | None, allow_new: bool):
+    """Column → float codes; returns (codes, levels) (levels None for a numeric column)."""
+    if col.dtype.kind != "O":
+        if levels is not None:
+            codes = col.astype(float)
+            bad = ~np.isin(codes, np.arange(len(levels)))
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(f"{name}: row {i} = {col[i]!r}: allowed {list(levels)} "
+                                 f"or codes 0..{len(levels) - 1}")
+            return codes, levels
+        return col.astype(float), None
+    text = [str(v) for v in col]
+    if levels is None:
+        if not allow_new:
+            raise ValueError(f"{name}: {text[0]!r}: a numeric input is expected")
+        known = KNOWN_CATEGORIES.get(name)
+        seen = sorted(set(text))
+        levels = list(known) if known and set(seen) <= set(known) else seen
+    index = {lv: k for k, lv in enumerate(levels)}
+    codes = np.empty(len(text))
+    for i, t in enumerate(text):
+        if t not in index:
+            raise ValueError(f"{name}: row {i} = {t!r}: allowed {list(levels)}")
+        codes[i] = index[t]
+    return codes, list(levels)
+
+
+def check_training_data(X, y=None, *, inputs: Sequence[str] | None = None,
+                        output: str | None = None, n_params: int | None = None):
+    """Validate training data → (X (N, i) float, y (N,), input names, categories, output name).
+
+    Errors (one line each): a missing column, NaN or infinite values (column and row), a
+    constant output or input, a second output column, fewer rows than ``n_params``.
+    """
+    cats: dict[str, list[str]] = {}
+    if _is_table(X):
+        cols = columns_of(X)
+        if isinstance(y, str):
+            output, y = y, None
+        if not inputs:
+            raise ValueError("inputs: none given: name the input columns of the table")
+        need = [*inputs] + ([output] if y is None else [])
+        if y is None and not output:
+            raise ValueError("output: none given: name the output column")
+        missing = [c for c in need if c not in cols]
+        if missing:
+            raise ValueError(f"columns: {missing[0]!r} missing: the table has "
+                             f"{', '.join(sorted(cols))}")
+        names = list(inputs)
+        mats = []
+        for n in names:
+            codes, lv = _encode(n, cols[n], None, allow_new=True)
+            if lv is not None:
+                cats[n] = lv
+            mats.append(codes)
+        Xm = np.column_stack(mats) if mats else np.empty((0, 0))
+        if y is None:
+            yv = cols[output]
+            if yv.dtype.kind == "O":
+                raise ValueError(f"{output}: {yv[0]!r}: the output must be numeric")
+            yv = yv.astype(float)
+        else:
+            yv = np.asarray(y, dtype=float)
+        out_name = output or "y"
+    else:
+        Xm = np.asarray(X, dtype=float)
+        if Xm.ndim != 2:
+            raise ValueError(f"X: shape {Xm.shape}: a 2-D array (rows, inputs) is needed")
+        names = list(inputs) if inputs else [f"x{k}" for k in range(Xm.shape[1])]
+        if len(names) != Xm.shape[1]:
+            raise ValueError(f"inputs: {len(names)} names: X has {Xm.shape[1]} columns")
+        if y is None:
+            raise ValueError("y: none given: the output values are needed")
+        yv = np.asarray(y, dtype=float)
+        out_name = output or "y"
+    if yv.ndim == 2 and yv.shape[1] == 1:
+        yv = yv[:, 0]
+    if yv.ndim != 1:
+        raise ValueError(f"{out_name}: shape {yv.shape}: one output column is supported "
+                         "(train one network per output, as the dissertation does)")
+    if len(yv) != len(Xm):
+        raise ValueError(f"{out_name}: {len(yv)} rows: the inputs have {len(Xm)}")
+    for j, n in enumerate(names):
+        bad = ~np.isfinite(Xm[:, j])
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{n}: row {i} = {float(Xm[i, j])!r}: inputs must be finite "
+                             "(drop or fill the row)")
+    bad = ~np.isfinite(yv)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{out_name}: row {i} = {float(yv[i])!r}: outputs must be finite "
+                         "(drop or fill the row)")
+    if len(yv) < 2 or np.ptp(yv) == 0.0:
+        raise ValueError(f"{out_name}: constant {float(yv[0]) if len(yv) else 'empty'!r}: "
+                         "the output must vary to be learned")
+    for j, n in enumerate(names):
+        if np.ptp(Xm[:, j]) == 0.0:
+            raise ValueError(f"{n}: constant {float(Xm[0, j])!r}: an input must vary (drop it)")
+    if n_params is not None and len(yv) < n_params:
+        raise ValueError(f"data: {len(yv)} rows: the network has {n_params} parameters; at "
+                         f"least {n_params} rows are needed (or a smaller structure)")
+    return Xm, yv, names, cats, out_name
+
+
+def as_matrix(X, names: Sequence[str], categories: Mapping[str, Sequence[str]],
+              n_in: int) -> np.ndarray:
+    """Query inputs (array or table) → (N, i) float matrix in the model's column order."""
+    if _is_table(X):
+        cols = columns_of(X)
+        missing = [n for n in names if n not in cols]
+        if missing:
+            raise ValueError(f"columns: {missing[0]!r} missing: the model needs "
+                             f"{', '.join(names)}")
+        mats = []
+        for n in names:
+            col = cols[n]
+            if col.ndim == 0:
+                col = col.reshape(1)
+            codes, _ = _encode(n, col, categories.get(n), allow_new=False)
+            mats.append(codes)
+        Xm = np.column_stack(mats)
+    else:
+        Xm = np.asarray(X, dtype=float)
+        if Xm.ndim == 1:
+            Xm = Xm.reshape(1, -1)
+    if Xm.ndim != 2 or Xm.shape[1] != n_in:
+        raise ValueError(f"X: shape {Xm.shape}: the model takes {n_in} inputs "
+                         f"({', '.join(names)})")
+    bad = ~np.isfinite(Xm)
+    if bad.any():
+        i, j = (int(v) for v in np.argwhere(bad)[0])
+        raise ValueError(f"{names[j]}: row {i} = {Xm[i, j]!r}: inputs must be finite")
+    return Xm

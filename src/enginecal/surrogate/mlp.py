@@ -1,0 +1,345 @@
+"""Feed-forward MLP surrogate trained by Levenberg–Marquardt (dissertation §3.3, (3-1)–(3-2)).
+
+:class:`MLPSurrogate` is a scikit-learn-style estimator (``fit`` returns self, ``predict``,
+``score``; learned attributes end in ``_``) for the networks of SYSTEM.md §6.4: two tanh
+hidden layers and a linear output, inputs and output mapped to [-1, 1] (MATLAB
+``mapminmax``).
+
+Training minimises the dissertation's regularised performance (3-2)::
+
+    msereg = γ·mse + (1 − γ)·msw,   mse = mean(e²) over samples,  msw = mean(w²) over all
+                                    weights and biases
+
+with γ = 1 giving plain mse. The trainer is a Levenberg–Marquardt loop written here (in the
+manner of MATLAB ``trainlm``: μ₀ = 1e-3, μ·0.1 after a successful step, μ·10 after a failed
+one, stop at μ > 1e10) because no maintained Python library offers LM with the msereg
+performance, a validation stop and restarts: scikit-learn has no LM solver and scipy's
+``least_squares(method='lm')`` (MINPACK) cannot stop on a validation set. Each epoch forms
+the Gauss–Newton matrix γJᵀJ + (1−γ)(N/P)·I once and tries μ values on its Cholesky
+factors, so an epoch costs one Jacobian (N×P) and one P×P product.
+
+Checked against: the weight Jacobian and the input gradient are compared with finite
+differences in the tests; the trainer is compared with scikit-learn's ``MLPRegressor``
+(lbfgs) on the same data and structure in tests and in ``benchmarks/bench_surrogate.py``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import LinAlgError, blas, cho_factor, cho_solve
+from threadpoolctl import threadpool_limits
+
+from enginecal.surrogate import network as net
+from enginecal.surrogate.data import as_matrix, check_training_data, structure_string
+from enginecal.surrogate.domain import ValidityDomain
+
+__all__ = ["MLPSurrogate", "TrainingRecord"]
+
+
+@dataclass
+class TrainingRecord:
+    """What one restart did: epochs, final msereg, why it stopped, validation mse (normalised)."""
+
+    restart: int
+    epochs: int
+    performance: float
+    stop_reason: str
+    validation_mse: float | None
+    seconds: float
+    perf_history: list[float] = field(default_factory=list, repr=False)
+
+
+class MLPSurrogate:
+    """``i-h1-h2-1`` tanh–tanh–linear network with Levenberg–Marquardt training.
+
+    Parameters
+    ----------
+    hidden : (h1, h2) hidden-layer sizes (the dissertation uses h1 = h2).
+    gamma : performance ratio γ of msereg (3-2), 0 < γ ≤ 1; 1 = plain mse.
+    n_restarts : independent trainings from Nguyen–Widrow initial weights; the best is kept
+        (lowest validation mse with early stopping, else lowest msereg).
+    max_epochs : LM iterations per restart.
+    early_stopping : hold out ``validation_fraction`` of the training rows and stop after
+        ``max_fail`` epochs without validation improvement, keeping the best weights.
+    seed : seed of the initial weights and of the validation split (reproducible).
+    mu, mu_dec, mu_inc, mu_max, min_grad : LM settings (MATLAB trainlm defaults).
+
+    Learned attributes
+    ------------------
+    ``weights_`` (flat vector, layout in :mod:`enginecal.surrogate.network`), ``x_lo_``,
+    ``x_hi_``, ``y_lo_``, ``y_hi_`` (normalisation ranges, physical units),
+    ``n_features_in_``, ``feature_names_in_``, ``categories_`` (text levels of categorical
+    inputs, coded 0, 1, …), ``output_name_``, ``structure_`` ("5-18-18-1"), ``domain_``
+    (:class:`ValidityDomain`), ``train_rmse_`` (physical units), ``records_``
+    (:class:`TrainingRecord` per restart), ``fit_seconds_``.
+    """
+
+    def __init__(self, hidden: tuple[int, int] = (10, 10), *, gamma: float = 1.0,
+                 n_restarts: int = 3, max_epochs: int = 300, early_stopping: bool = False,
+                 validation_fraction: float = 0.15, max_fail: int = 6, seed: int = 0,
+                 mu: float = 1e-3, mu_dec: float = 0.1, mu_inc: float = 10.0,
+                 mu_max: float = 1e10, min_grad: float = 1e-9):
+        self.hidden = hidden
+        self.gamma = gamma
+        self.n_restarts = n_restarts
+        self.max_epochs = max_epochs
+        self.early_stopping = early_stopping
+        self.validation_fraction = validation_fraction
+        self.max_fail = max_fail
+        self.seed = seed
+        self.mu = mu
+        self.mu_dec = mu_dec
+        self.mu_inc = mu_inc
+        self.mu_max = mu_max
+        self.min_grad = min_grad
+
+    # ---------------------------------------------------------------- sklearn API
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor parameters (scikit-learn convention)."""
+        return {k: getattr(self, k) for k in (
+            "hidden", "gamma", "n_restarts", "max_epochs", "early_stopping",
+            "validation_fraction", "max_fail", "seed", "mu", "mu_dec", "mu_inc", "mu_max",
+            "min_grad")}
+
+    def set_params(self, **params) -> MLPSurrogate:
+        """Set constructor parameters; unknown names are an error."""
+        valid = self.get_params()
+        for k, v in params.items():
+            if k not in valid:
+                raise ValueError(f"{k}: unknown parameter: allowed {sorted(valid)}")
+            setattr(self, k, v)
+        return self
+
+    def fit(self, X, y=None, *, inputs: Sequence[str] | None = None,
+            output: str | None = None) -> MLPSurrogate:
+        """Train on inputs ``X`` and output ``y``.
+
+        ``X`` is an (N, i) array, or a table (dict of columns, pyarrow Table, pandas
+        DataFrame) from which ``inputs`` are taken; text columns (e.g. ``cmv``) are coded as
+        category indices. With a table, ``y`` may be the name of the output column (or pass
+        ``output``). Bad data raises ValueError with one line naming the column and row.
+        """
+        self._check_params()
+        self._vg = None
+        h1, h2 = (int(h) for h in self.hidden)
+        Xm, yv, names, cats, out_name = check_training_data(X, y, inputs=inputs, output=output,
+                                                            n_params=None)
+        n_in = Xm.shape[1]
+        n_p = net.n_parameters(n_in, h1, h2)
+        rng = np.random.default_rng(self.seed)
+        train_idx = np.arange(len(yv))
+        val_idx = np.empty(0, dtype=np.int64)
+        if self.early_stopping:
+            perm = rng.permutation(len(yv))
+            n_val = max(1, round(self.validation_fraction * len(yv)))
+            val_idx, train_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
+        if len(train_idx) < n_p:
+            raise ValueError(
+                f"data: {len(train_idx)} training rows: a {structure_string(n_in, h1, h2)} "
+                f"network has {n_p} parameters; at least {n_p} rows are needed (or a smaller "
+                "structure)")
+        self.feature_names_in_ = list(names)
+        self.categories_ = cats
+        self.output_name_ = out_name
+        self.n_features_in_ = n_in
+        self.structure_ = structure_string(n_in, h1, h2)
+        self.x_lo_ = Xm.min(axis=0)
+        self.x_hi_ = Xm.max(axis=0)
+        self.y_lo_ = float(yv.min())
+        self.y_hi_ = float(yv.max())
+        xn = self._normalise_x(Xm)
+        yn = (yv - self.y_lo_) * (2.0 / (self.y_hi_ - self.y_lo_)) - 1.0
+
+        t0 = time.perf_counter()
+        best = None
+        self.records_ = []
+        for r in range(int(self.n_restarts)):
+            w0 = net.init_nguyen_widrow(rng, n_in, h1, h2)
+            # One BLAS thread: the matrices are small (P ≤ ~1000), and threaded BLAS next to
+            # busy campaign workers was measured 10–100× slower, not faster.
+            with threadpool_limits(limits=1, user_api="blas"):
+                w, rec = self._train_lm(w0, xn[train_idx], yn[train_idx], xn[val_idx],
+                                        yn[val_idx], h1, h2, r)
+            self.records_.append(rec)
+            key = rec.validation_mse if rec.validation_mse is not None else rec.performance
+            if best is None or key < best[0]:
+                best = (key, w)
+        self.weights_ = best[1]
+        self.fit_seconds_ = time.perf_counter() - t0
+        self.domain_ = ValidityDomain.from_training(Xm, self.x_lo_, self.x_hi_,
+                                                    categorical=self._categorical_mask())
+        pred = self.predict(Xm)
+        self.train_rmse_ = float(np.sqrt(np.mean((pred - yv) ** 2)))
+        return self
+
+    def predict(self, X) -> np.ndarray:
+        """Output in physical units, shape (N,)."""
+        xn = self._normalise_x(self._matrix(X))
+        yn = net.forward(self.weights_, xn, *self._hidden())
+        return (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
+
+    def score(self, X, y) -> float:
+        """Coefficient of determination R² of ``predict(X)`` against ``y``."""
+        y = np.asarray(y, dtype=float).ravel()
+        r = y - self.predict(X)
+        return float(1.0 - np.sum(r * r) / np.sum((y - y.mean()) ** 2))
+
+    def gradient(self, X) -> np.ndarray:
+        """d(output)/d(input) in physical units, shape (N, i) (analytic back-propagation)."""
+        xn = self._normalise_x(self._matrix(X))
+        g = net.input_gradient(self.weights_, xn, *self._hidden())
+        return g * (2.0 / self._x_span()) * ((self.y_hi_ - self.y_lo_) / 2.0)
+
+    def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
+        """One point (length-i vector, physical units): output and its input gradient.
+
+        Compiled (numba) for use inside optimisers and the NMPC: a few µs per call.
+        """
+        c = self.__dict__.get("_vg")
+        if c is None:  # arguments of the compiled kernel, prepared once per fitted model
+            c = self._vg = (self.n_features_in_, np.ascontiguousarray(self.weights_),
+                            *self._hidden(), np.ascontiguousarray(self.x_lo_), self._x_gain,
+                            self.y_lo_, (self.y_hi_ - self.y_lo_) / 2.0)
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape != (c[0],):
+            raise ValueError(f"x: shape {x.shape}: expected ({c[0]},)")
+        g = np.empty(c[0])
+        v = net.value_and_gradient_one(x, c[1], c[0], c[2], c[3], c[4], c[5], c[6], c[7], g)
+        return v, g
+
+    def in_domain(self, X) -> np.ndarray:
+        """True for each row inside the training domain (see :class:`ValidityDomain`)."""
+        return self.domain_.contains(self._matrix(X))
+
+    def check_domain(self, X) -> None:
+        """Raise ValueError (one line: row, input, value, range) for the first row outside."""
+        self.domain_.check(self._matrix(X), self.feature_names_in_)
+
+    @property
+    def n_parameters_(self) -> int:
+        return net.n_parameters(self.n_features_in_, *self._hidden())
+
+    # ---------------------------------------------------------------- internals
+    def _check_params(self) -> None:
+        h = self.hidden
+        if (not isinstance(h, Sequence) or len(h) != 2
+                or not all(isinstance(v, int | np.integer) and v >= 1 for v in h)):
+            raise ValueError(f"hidden: {h!r}: two positive integers (h1, h2) are needed")
+        if not (isinstance(self.gamma, int | float) and 0.0 < self.gamma <= 1.0):
+            raise ValueError(f"gamma: {self.gamma!r}: must be within (0, 1]")
+        if not (isinstance(self.n_restarts, int) and self.n_restarts >= 1):
+            raise ValueError(f"n_restarts: {self.n_restarts!r}: must be an integer >= 1")
+        if not (isinstance(self.max_epochs, int) and self.max_epochs >= 1):
+            raise ValueError(f"max_epochs: {self.max_epochs!r}: must be an integer >= 1")
+        if self.early_stopping and not 0.0 < self.validation_fraction < 0.5:
+            raise ValueError(f"validation_fraction: {self.validation_fraction!r}: must be "
+                             "within (0, 0.5)")
+
+    def _hidden(self) -> tuple[int, int]:
+        return int(self.hidden[0]), int(self.hidden[1])
+
+    def _x_span(self) -> np.ndarray:
+        span = self.x_hi_ - self.x_lo_
+        return np.where(span > 0.0, span, 1.0)
+
+    @property
+    def _x_gain(self) -> np.ndarray:
+        return np.ascontiguousarray(2.0 / self._x_span())
+
+    def _normalise_x(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.x_lo_) * (2.0 / self._x_span()) - 1.0
+
+    def _categorical_mask(self) -> np.ndarray:
+        return np.array([n in self.categories_ for n in self.feature_names_in_], dtype=bool)
+
+    def _matrix(self, X) -> np.ndarray:
+        return as_matrix(X, self.feature_names_in_, self.categories_, self.n_features_in_)
+
+    def _train_lm(self, w, x, y, xv, yv, h1, h2, restart):
+        """One Levenberg–Marquardt run on msereg (sse units: γΣe² + (1−γ)(N/P)Σw²)."""
+        t0 = time.perf_counter()
+        g_ = float(self.gamma)
+        n, p = len(y), len(w)
+        lam = (1.0 - g_) * n / p
+        mu = float(self.mu)
+
+        def perf(wv, e=None):
+            if e is None:
+                e = net.forward(wv, x, h1, h2) - y
+            return g_ * float(e @ e) + lam * float(wv @ wv)
+
+        def val_mse(wv):
+            ev = net.forward(wv, xv, h1, h2) - yv
+            return float(ev @ ev) / len(yv)
+
+        use_val = len(yv) > 0
+        best_val, best_w, fails = (val_mse(w), w.copy(), 0) if use_val else (None, None, 0)
+        stop = "max_epochs"
+        hist = []
+        yhat, J = net.weight_jacobian(w, x, h1, h2)
+        e = yhat - y
+        F = perf(w, e)
+        n_epochs = 0  # accepted LM steps
+        eye = np.eye(p)
+        for epoch in range(1, int(self.max_epochs) + 1):
+            # upper triangle of γJᵀJ (syrk: half the flops of J.T @ J; cho_factor reads it)
+            A = blas.dsyrk(g_, J.T, trans=0, lower=0)
+            if lam:
+                A[np.diag_indices(p)] += lam
+            grad = g_ * (J.T @ e) + lam * w
+            if float(np.max(np.abs(grad))) / n < self.min_grad:
+                stop = "min_grad"
+                break
+            stepped = False
+            while mu <= self.mu_max:
+                try:
+                    dw = cho_solve(cho_factor(A + mu * eye, lower=False, check_finite=False),
+                                   grad, check_finite=False)
+                except LinAlgError:
+                    mu *= self.mu_inc
+                    continue
+                w_try = w - dw
+                F_try = perf(w_try)
+                if F_try < F:
+                    w, F = w_try, F_try
+                    mu = max(mu * self.mu_dec, 1e-20)
+                    stepped = True
+                    break
+                mu *= self.mu_inc
+            if not stepped:
+                stop = "mu_max"
+                break
+            n_epochs = epoch
+            hist.append(F / n)
+            if use_val:
+                v = val_mse(w)
+                if v < best_val:
+                    best_val, best_w, fails = v, w.copy(), 0
+                else:
+                    fails += 1
+                    if fails >= self.max_fail:
+                        stop = "validation"
+                        break
+            # stall: less than 1e-9 relative improvement over the last 25 epochs
+            if len(hist) > 25 and hist[-26] - hist[-1] <= 1e-9 * hist[-26]:
+                stop = "stalled"
+                break
+            yhat, J = net.weight_jacobian(w, x, h1, h2)
+            e = yhat - y
+        if use_val:
+            w = best_w
+            F = perf(w)
+        rec = TrainingRecord(restart=restart, epochs=n_epochs, performance=F / n,
+                             stop_reason=stop, validation_mse=best_val,
+                             seconds=time.perf_counter() - t0, perf_history=hist)
+        return w, rec
+
+    def __repr__(self) -> str:
+        s = getattr(self, "structure_", None)
+        return f"MLPSurrogate(hidden={tuple(self.hidden)}, gamma={self.gamma}" + (
+            f", structure_={s!r})" if s else ")")
+
