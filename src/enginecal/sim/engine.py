@@ -536,14 +536,20 @@ def _pending_from(res, m: float, x_res: float) -> tuple[float, float, float, flo
     return (m, float(res.traces["p_pa"][-1]), y_end, float(res.traces["u_prime_m_per_s"][-1]))
 
 
+_SETTLE_FLOOR = {"imep_net_kpa": 100.0, "residual_fraction": 1e-9, "vol_eff": 1e-9}
+"""Scale floor of the relative settling test: net IMEP passes below 100 kPa when it moves by
+less than tol × 100 kPa (0.5 kPa at the default tol). Net IMEP crosses zero near closed
+throttle, where a purely relative test can never be met and the run spent all max_cycles."""
+
+
 def _settled(history: list[CycleRecord], tol: float) -> bool:
     """IMEP, residual fraction and η_v changed by less than tol over the last two cycles."""
     if len(history) < 3:
         return False
     for a, b in ((history[-3], history[-2]), (history[-2], history[-1])):
-        for key in ("imep_net_kpa", "residual_fraction", "vol_eff"):
+        for key, floor in _SETTLE_FLOOR.items():
             x0, x1 = getattr(a, key), getattr(b, key)
-            if abs(x1 - x0) > tol * max(abs(x1), 1e-9):
+            if abs(x1 - x0) > tol * max(abs(x1), floor):
                 return False
     return True
 
