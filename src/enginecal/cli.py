@@ -633,6 +633,23 @@ def fit_combustion_cmd(
     Console().print(table)
 
 
+# ---------------------------------------------------------------- stages in their own modules
+from enginecal.commands.stability import stability_app  # noqa: E402
+from enginecal.commands.surrogate import (  # noqa: E402
+    model_app,
+    predict_cmd,
+    print_maf_summary,
+    sensor_app,
+    train_cmd,
+)
+
+app.command("train")(train_cmd)
+app.command("predict")(predict_cmd)
+app.add_typer(model_app, name="model")
+app.add_typer(sensor_app, name="sensor")
+app.add_typer(stability_app, name="stability")
+
+
 @app.command("demo")
 def demo(
     engine: Annotated[
@@ -655,8 +672,10 @@ def demo(
         run_campaign_demo,
         run_demo,
         run_engine_demo,
+        run_maf_sensor_demo,
         run_test_cell_demo,
     )
+    from enginecal.sensors.stability import run_stability_demo
 
     spec = load_engine(engine)
     results, cyl = run_demo(spec)
@@ -667,6 +686,9 @@ def demo(
     wot, part = run_engine_demo(spec, eng)
     cells = run_test_cell_demo(eng)
     campaign = run_campaign_demo(spec, out)
+    console = Console(width=max(Console().width, 110), quiet=as_json)
+    maf = run_maf_sensor_demo(spec, [c["store"] for c in campaign.values()], out, eng)
+    stability = run_stability_demo(out, console, n_per_cmv=9, cycles=30, spec=spec)
     figs = [
         plot_full_load(wot, out / "demo_full_load_torque_power.png"),
         plot_imep_per_cycle(cells, out / "demo_test_cell_imep_per_cycle.png"),
@@ -677,7 +699,8 @@ def demo(
         cov = {cmv: r.summary["cov_imep_pct"] for cmv, r in cells.items()}
         typer.echo(json.dumps({"full_load": wot, "part_load": part, "closed_cycles": rows,
                                "test_cell_cov_imep_pct": cov, "campaign": campaign,
-                               "figures": [str(f) for f in figs]}, indent=2))
+                               "maf_sensor": maf, "stability": stability,
+                               "figures": [str(f) for f in figs]}, indent=2, default=str))
         return
     _print_point_table(
         f"{spec.name}: full load (WOT, MBT spark)", wot,
@@ -701,7 +724,6 @@ def demo(
         table.add_column(header, justify="right")
     for row in rows:
         table.add_row(*(fmt.format(row[key]) for key, _, fmt in DEMO_COLUMNS))
-    console = Console(width=max(Console().width, 110))
     console.print(table)
     console.print("*IMEP of the closed part of the cycle (∫p dV from IVC to EVO over V_d).")
     for cmv, r in cells.items():
@@ -712,11 +734,12 @@ def demo(
             f"MFB50 {s['mfb50_mean_deg']:.1f}° ± {s['mfb50_std_deg']:.1f}°, "
             f"10–90 {s['burn_10_90_mean_deg']:.1f}°, spark {r.operating_point['spark_btdc']:.1f}°"
         )
-    console.print(
-        f"MAF campaign: {campaign['finished']} finished, {campaign['failed']} failed, "
-        f"{campaign['pending']} pending -> {campaign['export']}"
-    )
-    for fig in figs:
+    for name, c in campaign.items():
+        console.print(f"campaign {name}: {c['finished']} finished, {c['failed']} failed, "
+                      f"{c['pending']} pending -> {c['export']}")
+    print_maf_summary(maf["summary"], console)
+    console.print(f"MAF sensor -> {maf['sensor']}")
+    for fig in figs + maf["figures"]:
         console.print(f"figure: {fig}")
 
 

@@ -195,10 +195,17 @@ def plot_imep_per_cycle(cells: dict, path: Path) -> Path:
     return path
 
 
-def run_campaign_demo(spec: EngineSpec, out: Path, n: int = 200, seed: int = 0) -> dict:
-    """A small MAF campaign (Table 3-2 plan) with its progress bar, exported to Parquet.
+DEMO_CAMPAIGNS = (("maf_reference", 200, 1), ("maf", 100, 2))
+"""(plan, runs, seed) of the demo's MAF campaigns: reference ambient, then 0.7-1.3 atm."""
 
-    The store lives in ``out/campaign/maf.sqlite``; running the demo again resumes it.
+
+def run_campaign_demo(spec: EngineSpec, out: Path,
+                      campaigns: tuple = DEMO_CAMPAIGNS) -> dict[str, dict]:
+    """Small MAF campaigns (plans ``maf_reference`` and ``maf``, Table 3-2) with their
+    progress bars, exported to Parquet.
+
+    Each store lives in ``out/campaign/<plan>_<plan hash>.sqlite``: running the demo again
+    resumes it, and a changed plan gets a new store instead of being refused by the old one.
     """
     from enginecal.doe.campaign import run_campaign
     from enginecal.doe.plan import load_plan
@@ -206,9 +213,41 @@ def run_campaign_demo(spec: EngineSpec, out: Path, n: int = 200, seed: int = 0) 
 
     folder = out / "campaign"
     folder.mkdir(parents=True, exist_ok=True)
-    table = load_plan("maf").sample(n, seed=seed)
-    table.to_parquet(folder / "maf_plan.parquet")
-    store = folder / "maf.sqlite"
-    status = run_campaign(table, store, spec)
-    status["export"] = str(export_store(store, folder / "maf_runs.parquet"))
-    return status
+    result = {}
+    for name, n, seed in campaigns:
+        table = load_plan(name).sample(n, seed=seed)
+        tag = f"{name}_{table.plan_hash[:10]}"
+        table.to_parquet(folder / f"{tag}_plan.parquet")
+        store = folder / f"{tag}.sqlite"
+        status = run_campaign(table, store, spec)
+        status["store"] = str(store)
+        status["export"] = str(export_store(store, folder / f"{name}_runs.parquet"))
+        result[name] = status
+    return result
+
+
+def run_maf_sensor_demo(spec: EngineSpec, stores: list[str], out: Path, engine=None) -> dict:
+    """Build the virtual MAF sensor (Fig. 3-7) from the demo campaigns; write its figures."""
+    from enginecal.commands.surrogate import maf_summary
+    from enginecal.sensors.maf import (
+        MAF_INPUTS,
+        build_maf_sensor,
+        fit_temperature_exponent,
+        parity_figures,
+        plot_maf_figures,
+    )
+    from enginecal.sensors.runs import read_runs
+
+    runs, counts = read_runs(stores, require=[*MAF_INPUTS, "p_amb_kpa", "air_flow_kg_per_h"])
+    sensor = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0,
+                              n_restarts=2, max_epochs=200, max_hidden=20)
+    sensor.report["runs"] = counts
+    temp = fit_temperature_exponent(spec, engine=engine)
+    sensor.temperature_exponent = temp["temperature_exponent"]
+    sensor.report["temperature_fit"] = temp
+    path = sensor.save(out / "maf_sensor.json")
+    figs = plot_maf_figures(sensor, out, runs=runs, prefix="demo_maf")
+    figs += parity_figures(sensor, runs, out, prefix="demo_maf")
+    return {"summary": maf_summary(sensor) | {"temperature_exponent": temp[
+                "temperature_exponent"]}, "sensor": str(path),
+            "figures": [str(f) for f in figs]}

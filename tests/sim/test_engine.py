@@ -166,3 +166,29 @@ def test_requests_that_cannot_be_met_give_one_line_errors(engine):
         OperatingPoint(rpm=8000, throttle_dia_cm=2.0)
     with pytest.raises(ValueError):
         OperatingPoint(rpm=2000, throttle_dia_cm=2.0, p_amb_kpa=0.0)
+
+
+def test_mbt_bmep_solve_records_traces_when_the_spark_does_not_settle(monkeypatch):
+    """Regression: with a spark still moving after three passes no solve recorded traces,
+    so run_test_cell failed on ``network_traces`` None."""
+    import enginecal.sim.engine as eng_mod
+
+    calls = []
+
+    class Sol:
+        def __init__(self, traces):
+            self.outputs = {"throttle_dia_cm": 1.0}
+            self.closed_cycles, self.warm_start = [], {}
+            self.network_traces = "traces" if traces else None
+
+    def fake_solve(engine, op, warm, xtol, record=False, d_guess_cm=None):
+        calls.append(record)
+        return Sol(record)
+
+    sparks = iter([30.0, 40.0, 28.0])  # never within 0.5° of the previous one
+    monkeypatch.setattr(eng_mod, "_solve_bmep_fixed_spark", fake_solve)
+    monkeypatch.setattr(eng_mod, "mbt_spark_for_states", lambda *a: next(sparks))
+    op = OperatingPoint(rpm=1390.0, bmep_kpa=171.0, spark_btdc="mbt")
+    sol = eng_mod.solve_bmep(None, op, record_traces=True)
+    assert calls == [False, False, False, True]
+    assert sol.network_traces == "traces" and sol.outputs["spark_btdc"] == 28.0

@@ -626,12 +626,16 @@ def solve_bmep(engine: Engine, op: OperatingPoint, warm_start: dict | None = Non
     spark = 25.0
     sol = _solve_bmep_fixed_spark(engine, op.model_copy(update={"spark_btdc": spark}),
                                   warm_start, xtol_cm)
-    for _ in range(3):
+    for i in range(3):
         new = mbt_spark_for_states(engine, op, sol.closed_cycles)
         moved = abs(new - spark)
         spark = new
+        # traces on the solve that is returned: the settled one, or the last when the spark
+        # has not settled within three passes (it was never recorded before: run_test_cell
+        # then failed on missing traces)
         sol = _solve_bmep_fixed_spark(engine, op.model_copy(update={"spark_btdc": spark}),
-                                      sol.warm_start, xtol_cm, record_traces and moved < 0.5,
+                                      sol.warm_start, xtol_cm,
+                                      record_traces and (moved < 0.5 or i == 2),
                                       d_guess_cm=sol.outputs["throttle_dia_cm"])
         if moved < 0.5:
             break

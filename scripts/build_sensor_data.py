@@ -1,0 +1,77 @@
+"""Regenerate the bundled default-engine sensor campaigns and sensors (src/enginecal/sensors/data).
+
+Runs (or resumes) three campaigns on the default engine into ``work/sensor_campaign/``:
+
+* ``maf_reference`` — 1000 runs, seed 1, and 800 more, seed 4 (``maf_reference2``): Table
+  3-2 at the reference ambient (MBT spark);
+* ``maf`` — 400 runs, seed 2: Table 3-2 with p_amb over 0.7-1.3 atm;
+* ``burn`` — 400 runs, seed 3: the same ranges with the spark swept 0-50 deg BTDC;
+
+exports each to ``src/enginecal/sensors/data/<store>_runs.parquet`` and builds the MAF sensor
+(``maf_sensor.json``, with the temperature exponent measured on the engine by
+``fit_temperature_exponent``) and the burn-duration sensor (``burn_sensor.json``) there by the
+structure search of Fig. 3-6 with its default criterion. About an hour on 2 cores.
+
+    python scripts/build_sensor_data.py [--workers 2] [--skip-campaigns]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "src/enginecal/sensors/data"
+WORK = ROOT / "work/sensor_campaign"
+CAMPAIGNS = (("maf_reference", 1000, 1, "maf_reference"), ("maf", 400, 2, "maf"),
+             ("maf_reference", 800, 4, "maf_reference2"), ("burn", 400, 3, "burn"))
+
+
+def main() -> None:
+    from enginecal.commands.surrogate import maf_summary
+    from enginecal.doe.campaign import run_campaign
+    from enginecal.doe.plan import load_plan
+    from enginecal.doe.store import export_store
+    from enginecal.engines.spec import load_engine
+    from enginecal.sensors.burn import build_burn_sensor
+    from enginecal.sensors.maf import build_maf_sensor, fit_temperature_exponent
+    from enginecal.sensors.runs import read_runs
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--skip-campaigns", action="store_true",
+                    help="only export the existing stores and rebuild the sensors")
+    args = ap.parse_args()
+    spec = load_engine()
+    WORK.mkdir(parents=True, exist_ok=True)
+    DATA.mkdir(parents=True, exist_ok=True)
+    exports = {}
+    for plan, n, seed, name in CAMPAIGNS:
+        store = WORK / f"{name}.sqlite"
+        if not args.skip_campaigns:
+            table = load_plan(plan).sample(n, seed=seed)
+            table.to_parquet(WORK / f"{name}_plan.parquet")
+            run_campaign(table, store, spec, workers=args.workers, timeout_s=40.0)
+        exports[name] = export_store(store, DATA / f"{name}_runs.parquet")
+        print(f"{name}: -> {exports[name]}")
+    runs, counts = read_runs([exports["maf_reference"], exports["maf_reference2"],
+                              exports["maf"]])
+    maf = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0)
+    maf.report["runs"] = counts
+    temp = fit_temperature_exponent(spec)
+    maf.temperature_exponent = temp["temperature_exponent"]
+    maf.report["temperature_fit"] = temp
+    maf.save(DATA / "maf_sensor.json")
+    print(json.dumps(maf_summary(maf), indent=1))
+    runs, counts = read_runs(exports["burn"])
+    burn = build_burn_sensor(runs, seed=0)
+    burn.report["runs"] = counts
+    burn.save(DATA / "burn_sensor.json")
+    r = burn.report
+    print(f"burn sensor {burn.model.structure_}: criterion met {r['criterion_met']}, test "
+          f"{r['test_within_5pct']:.1%} within ±5 %, hold-out {r['holdout']['within']:.1%}")
+
+
+if __name__ == "__main__":
+    main()

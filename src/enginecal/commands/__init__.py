@@ -1,0 +1,1 @@
+"""Typer sub-apps of the enginecal CLI, one module per stage."""

@@ -1,0 +1,109 @@
+"""Virtual sensor of the 10–90 % burn duration (dissertation §4.3, Fig. 4-2).
+
+A network ``Δθ_10-90(rpm, ICL, ECL, MAP, spark, CMV)`` [deg CA] found by the structure search
+of Fig. 3-6 on a campaign with the spark swept (plan ``burn``). It feeds the COV_IMEP
+estimator of chapter 4 (:class:`enginecal.sensors.stability.CovEstimator`) when only
+speed, cams, MAP and spark are known: ``burn_sensor.predict(inputs)`` takes a dict of
+columns (``rpm``, ``icl_atdc``, ``ecl_btdc``, ``map_kpa``, ``spark_btdc``, ``cmv``) and returns
+the burn duration per row.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from enginecal.surrogate import (
+    ErrorCriterion,
+    MLPSurrogate,
+    error_metrics,
+    model_from_dict,
+    split_indices,
+    structure_search,
+)
+from enginecal.surrogate.store import model_to_dict
+
+__all__ = ["BURN_INPUTS", "BurnDurationSensor", "build_burn_sensor"]
+
+BURN_INPUTS = ("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "spark_btdc", "cmv")
+OUTPUT = "burn_10_90_deg"
+_FORMAT = "enginecal.sensor.burn"
+
+
+@dataclass
+class BurnDurationSensor:
+    """The burn-duration network and the report of how it was found."""
+
+    model: MLPSurrogate
+    report: dict = field(default_factory=dict)
+
+    def predict(self, inputs) -> np.ndarray:
+        """10–90 % burn duration [deg CA] for a table of the six inputs (rpm [rev/min], cams
+        [deg], MAP [kPa], spark [deg BTDC], cmv)."""
+        return self.model.predict(inputs)
+
+    def in_domain(self, inputs) -> np.ndarray:
+        return self.model.in_domain(inputs)
+
+    def to_dict(self) -> dict:
+        return {"format": _FORMAT, "version": 1, "model": model_to_dict(self.model),
+                "report": self.report}
+
+    def save(self, path: str | Path) -> Path:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        os.replace(tmp, p)
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path) -> BurnDurationSensor:
+        p = Path(path)
+        if not p.is_file():
+            raise ValueError(f"sensor: {str(p)!r}: file not found")
+        try:
+            d = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"sensor: {str(p)!r}: not valid JSON: {exc}") from None
+        if not isinstance(d, dict) or d.get("format") != _FORMAT:
+            raise ValueError(f"sensor: {str(p)!r}: not an enginecal burn-duration sensor file")
+        return cls(model=model_from_dict(d["model"], "burn sensor"),
+                   report=dict(d.get("report", {})))
+
+
+def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.1,
+                      criterion: ErrorCriterion | None = None, start: int = 4,
+                      max_hidden: int = 30, n_restarts: int = 3, max_epochs: int = 300,
+                      gamma: float = 1.0,
+                      progress: Callable[[dict], None] | None = None) -> BurnDurationSensor:
+    """Structure search on campaign runs; ``holdout_fraction`` (stratified by CMV) is kept
+    out of the search and reported as the validation in ``report['holdout']``."""
+    need = [*BURN_INPUTS, OUTPUT]
+    missing = [c for c in need if c not in runs]
+    if missing:
+        raise ValueError(f"columns: {missing[0]!r} missing: the burn sensor needs "
+                         f"{', '.join(need)}")
+    n = len(np.asarray(runs["rpm"]))
+    groups = (np.asarray(runs["cmv"]) == "blocked").astype(int)
+    fit_i, hold_i = split_indices(n, holdout_fraction, seed + 303, groups)
+    fit = {k: np.asarray(v)[fit_i] for k, v in runs.items()}
+    hold = {k: np.asarray(v)[hold_i] for k, v in runs.items()}
+    crit = criterion or ErrorCriterion()
+    res = structure_search(fit, OUTPUT, inputs=list(BURN_INPUTS), start=start,
+                           max_hidden=max_hidden, n_restarts=n_restarts, max_epochs=max_epochs,
+                           gamma=gamma, criterion=crit, seed=seed, stratify="cmv",
+                           progress=progress)
+    from enginecal.sensors.maf import _search_report
+
+    rep = _search_report(res, fit, OUTPUT)
+    rep["holdout"] = error_metrics(np.asarray(hold[OUTPUT], dtype=float),
+                                   res.model.predict(hold), crit.tolerance)
+    rep["holdout_index"] = hold_i.tolist()
+    rep["criterion"] = crit.describe()
+    return BurnDurationSensor(model=res.model, report=rep)

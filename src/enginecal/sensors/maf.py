@@ -1,0 +1,456 @@
+"""Virtual sensor of the cylinder air flow with ambient compensation (dissertation ch. 3).
+
+Architecture of Figure 3-7, in three parts:
+
+1. **Reference network** ``ṁ_ref(rpm, ICL, ECL, MAP, CMV)``: the air flow at the reference
+   ambient (p_ref = 101.325 kPa, T_ref = 298.15 K), trained on a campaign run at the
+   reference ambient (plan ``maf_reference``) by the structure search of Fig. 3-6. The network
+   learns the speed-density volumetric efficiency ``η_sd = ṁ / ṁ_sd`` with
+   ``ṁ_sd = MAP/(R·T_ref) · V_d · rpm/120`` (the ideal filling at manifold conditions, how
+   production speed-density systems are calibrated), from the inputs with the speed as
+   ln(rpm). Both choices leave the relative error of ṁ equal to that of the network output,
+   so the ±5 % criterion is unchanged; they remove the bilinear rpm × MAP trend the network
+   would otherwise spend neurons on and stretch the low-speed range where the gas exchange
+   changes fastest (measured on the default engine's campaign: at the same structure the
+   share of test runs within ±5 % went from about 0.82 to 0.89 with these, and the low-speed
+   runs from 0.48 to 0.82).
+2. **Ambient-pressure compensation network** ``k(rpm, ICL, ECL, MAP, CMV, Δp_amb)``
+   (configuration Fig. 3-8 (b): Δp_amb is an input), trained on the Table 3-2 campaign with
+   p_amb over 0.7–1.3 atm (plan ``maf``). It multiplies the pressure-similar reference flow::
+
+       ṁ(p_amb) = k · ṁ_ref(rpm, ICL, ECL, MAP·p_ref/p_amb, CMV) · p_amb/p_ref
+
+   The similar state keeps every pressure ratio of the reference state (MAP/p_amb, hence
+   the throttle and valve pressure ratios) and scales the density with p_amb, which is the
+   ideal-gas, same-temperature similarity of compressible flow. ``k`` learns what does not
+   scale (heat transfer, friction, combustion and residual gas, the exhaust back-pressure
+   set by p_amb). It also keeps the reference network inside its domain: MAP above
+   101 kPa at high ambient pressure maps back to ≤ p_ref.
+3. **Temperature correction** (thermodynamics, not learned; Wu et al., SAE 2005-01-3757 as
+   cited by the dissertation §3.4): at a given MAP the charge density, and the trapped air
+   mass, scale with 1/T, so ``ṁ(T_amb) = ṁ(T_ref) · (T_ref/T_amb)^n``; n = 1 is the ideal
+   gas with the charge at the ambient temperature (the default). Runner-wall heat transfer
+   and the hot residual make the charge temperature follow the ambient only in part;
+   :func:`fit_temperature_exponent` measures n on the high-fidelity engine, and the bundled
+   sensor stores the measured value.
+
+Because ṁ = k·base, the relative error of the compensated air flow equals the relative error
+of k: the structure-search criterion (±5 %) on k is the criterion on the sensor output.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from enginecal.surrogate import (
+    ErrorCriterion,
+    MLPSurrogate,
+    error_metrics,
+    model_from_dict,
+    split_indices,
+    structure_search,
+)
+from enginecal.surrogate.store import model_to_dict
+
+__all__ = ["BUNDLED_SENSOR", "COMP_INPUTS", "MAF_INPUTS", "P_REF_KPA", "T_REF_K", "MafSensor",
+           "build_maf_sensor", "fit_temperature_exponent", "parity_figures", "plot_maf_figures",
+           "reference_training_table", "speed_density_flow_kg_per_h"]
+
+P_REF_KPA = 101.325
+T_REF_K = 298.15
+MAF_INPUTS = ("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "cmv")
+COMP_INPUTS = (*MAF_INPUTS, "dp_amb_kpa")
+REF_FEATURES = ("ln_rpm", "icl_atdc", "ecl_btdc", "map_kpa", "cmv")
+COMP_FEATURES = (*REF_FEATURES, "dp_amb_kpa")
+OUTPUT = "air_flow_kg_per_h"
+R_AIR = 287.05  # J/(kg K), dry air
+
+
+def speed_density_flow_kg_per_h(rpm, map_kpa, displacement_m3: float, t_k: float = T_REF_K):
+    """Ideal filling ṁ_sd = ρ(MAP, T)·V_d·rpm/120 [kg/h] (four-stroke; ρ ideal gas)."""
+    rho = np.asarray(map_kpa, dtype=float) * 1e3 / (R_AIR * t_k)
+    return rho * displacement_m3 * np.asarray(rpm, dtype=float) / 120.0 * 3600.0
+
+
+def _features(rpm, icl, ecl, map_kpa, cmv, dp=None) -> dict:
+    f = {"ln_rpm": np.log(np.asarray(rpm, dtype=float)), "icl_atdc": np.asarray(icl, float),
+         "ecl_btdc": np.asarray(ecl, float), "map_kpa": np.asarray(map_kpa, float),
+         "cmv": np.asarray(cmv, dtype=object)}
+    if dp is not None:
+        f["dp_amb_kpa"] = np.asarray(dp, dtype=float)
+    return f
+_FORMAT = "enginecal.sensor.maf"
+BUNDLED_SENSOR = Path(__file__).with_name("data") / "maf_sensor.json"
+"""The sensor trained for the bundled default engine (``make sensor-data``)."""
+_REF_TOL_KPA = 0.05  # runs within this of p_ref count as reference-ambient runs
+
+
+@dataclass
+class MafSensor:
+    """Reference network + compensation network + temperature correction (Fig. 3-7)."""
+
+    reference: MLPSurrogate
+    compensation: MLPSurrogate | None
+    displacement_m3: float
+    temperature_exponent: float = 1.0
+    p_ref_kpa: float = P_REF_KPA
+    t_ref_k: float = T_REF_K
+    report: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ predict
+    def components(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA,
+                   t_amb_k=T_REF_K) -> dict[str, np.ndarray]:
+        """Every stage of the sensor for broadcastable inputs [rpm, deg, deg, kPa, -, kPa, K].
+
+        Keys: ``reference`` (ṁ_ref at the similar state, kg/h), ``similarity`` (·p_amb/p_ref),
+        ``compensation`` (k), ``temperature`` ((T_ref/T)^n), ``air_flow_kg_per_h`` and
+        ``in_domain`` (both networks' validity domains).
+        """
+        b = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in
+                                  (rpm, icl_atdc, ecl_btdc, map_kpa, p_amb_kpa, t_amb_k)))
+        rpm_, icl_, ecl_, map_, pamb, tamb = (np.ascontiguousarray(v).ravel() for v in b)
+        cmv_ = np.broadcast_to(np.asarray(cmv, dtype=object), b[0].shape).ravel()
+        if np.any(pamb <= 0.0) or np.any(tamb <= 0.0):
+            raise ValueError("p_amb_kpa/t_amb_k: must be > 0")
+        ratio = pamb / self.p_ref_kpa
+        ref_q = _features(rpm_, icl_, ecl_, map_ / ratio, cmv_)
+        m_ref = self.reference.predict(ref_q) * speed_density_flow_kg_per_h(
+            rpm_, map_ / ratio, self.displacement_m3)
+        ok = self.reference.in_domain(ref_q)
+        sim = m_ref * ratio
+        k = np.ones_like(sim)
+        if self.compensation is not None:
+            comp_q = _features(rpm_, icl_, ecl_, map_, cmv_, pamb - self.p_ref_kpa)
+            at_ref = np.abs(pamb - self.p_ref_kpa) <= _REF_TOL_KPA
+            k = np.where(at_ref, 1.0, self.compensation.predict(comp_q))
+            ok &= at_ref | self.compensation.in_domain(comp_q)
+        temp = (self.t_ref_k / tamb) ** self.temperature_exponent
+        return {"reference": m_ref, "similarity": sim, "compensation": k, "temperature": temp,
+                "air_flow_kg_per_h": sim * k * temp, "in_domain": ok}
+
+    def predict(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA,
+                t_amb_k=T_REF_K) -> np.ndarray:
+        """Cylinder air flow [kg/h] (all cylinders) for broadcastable inputs."""
+        return self.components(rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa,
+                               t_amb_k)["air_flow_kg_per_h"]
+
+    def reference_flow(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv) -> np.ndarray:
+        """The reference network alone at the given MAP [kg/h] (no ambient handling)."""
+        q = _features(rpm, icl_atdc, ecl_btdc, map_kpa, cmv)
+        return self.reference.predict(q) * speed_density_flow_kg_per_h(rpm, map_kpa,
+                                                                        self.displacement_m3)
+
+    def predict_table(self, t: dict) -> np.ndarray:
+        """Air flow for a table with the input columns (p_amb_kpa, t_amb_k optional)."""
+        n = len(np.atleast_1d(t["rpm"]))
+        return self.predict(t["rpm"], t["icl_atdc"], t["ecl_btdc"], t["map_kpa"], t["cmv"],
+                            t.get("p_amb_kpa", np.full(n, self.p_ref_kpa)),
+                            t.get("t_amb_k", np.full(n, self.t_ref_k)))
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        return {"format": _FORMAT, "version": 1, "p_ref_kpa": self.p_ref_kpa,
+                "displacement_m3": self.displacement_m3,
+                "t_ref_k": self.t_ref_k, "temperature_exponent": self.temperature_exponent,
+                "reference": model_to_dict(self.reference),
+                "compensation": (None if self.compensation is None
+                                 else model_to_dict(self.compensation)),
+                "report": self.report}
+
+    def save(self, path: str | Path) -> Path:
+        """Write the sensor as one JSON file (atomically)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        os.replace(tmp, p)
+        return p
+
+    @classmethod
+    def load(cls, path: str | Path) -> MafSensor:
+        p = Path(path)
+        if not p.is_file():
+            raise ValueError(f"sensor: {str(p)!r}: file not found")
+        try:
+            d = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"sensor: {str(p)!r}: not valid JSON: {exc}") from None
+        if not isinstance(d, dict) or d.get("format") != _FORMAT:
+            raise ValueError(f"sensor: {str(p)!r}: not an enginecal MAF sensor file")
+        comp = d.get("compensation")
+        return cls(reference=model_from_dict(d["reference"], "sensor reference"),
+                   compensation=None if comp is None else model_from_dict(comp, "sensor "
+                                                                          "compensation"),
+                   displacement_m3=float(d["displacement_m3"]),
+                   temperature_exponent=float(d["temperature_exponent"]),
+                   p_ref_kpa=float(d["p_ref_kpa"]), t_ref_k=float(d["t_ref_k"]),
+                   report=dict(d.get("report", {})))
+
+
+def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0, 4.2)),
+                             t_amb_k=(T_REF_K - 30.0, T_REF_K, T_REF_K + 30.0),
+                             engine=None) -> dict:
+    """Exponent n of ``ṁ ∝ MAP · (T_ref/T_amb)^n`` from the high-fidelity engine.
+
+    At each (rpm, throttle diameter [cm]) the engine runs at the default cams and MBT-free
+    spark 25° BTDC for every ambient temperature; n is the least-squares slope of
+    ln(ṁ/MAP) against ln(T_ref/T_amb) over all points (ṁ/MAP removes the small change of
+    MAP with temperature at a fixed throttle). Ideal gas without heat exchange gives n = 1;
+    wall heat transfer in the runners and the hot residual lower it (Heywood, *Internal
+    Combustion Engine Fundamentals*, §6.2: η_v ∝ √T_inlet, i.e. n ≈ 0.5).
+    Returns {"temperature_exponent", "per_point": [...]}.
+    """
+    from enginecal.sim.engine import Engine, run_operating_point
+    from enginecal.sim.operating_point import OperatingPoint
+
+    if not any(abs(t - T_REF_K) < 1e-9 for t in t_amb_k):
+        raise ValueError(f"t_amb_k: {list(t_amb_k)}: must include T_ref = {T_REF_K} K")
+    eng = engine or Engine(spec)
+    pairs, rows = [], []
+    for rpm, thr in points:
+        per_t = {}
+        for t in t_amb_k:
+            op = OperatingPoint(rpm=float(rpm), throttle_dia_cm=float(thr), spark_btdc=25.0,
+                                t_amb_k=float(t))
+            o = run_operating_point(eng, op.check_against(spec)).outputs
+            per_t[float(t)] = o["air_flow_kg_per_h"] / o["map_kpa"]
+            rows.append({"rpm": rpm, "throttle_dia_cm": thr, "t_amb_k": t,
+                         "air_flow_kg_per_h": o["air_flow_kg_per_h"], "map_kpa": o["map_kpa"]})
+        ref = next(v for t, v in per_t.items() if abs(t - T_REF_K) < 1e-9)
+        pairs += [(np.log(T_REF_K / t), np.log(v / ref)) for t, v in per_t.items()
+                  if abs(t - T_REF_K) >= 1e-9]
+    a = np.array(pairs)
+    n = float(np.sum(a[:, 0] * a[:, 1]) / np.sum(a[:, 0] ** 2))
+    return {"temperature_exponent": n, "per_point": rows}
+
+
+def reference_training_table(runs: dict, displacement_m3: float) -> tuple[dict, np.ndarray]:
+    """Features (ln rpm, ICL, ECL, MAP, CMV) and target ``speed_density_ve`` = ṁ/ṁ_sd of
+    reference-ambient runs, and ṁ_sd [kg/h] per run (to turn η back into air flow)."""
+    sd = speed_density_flow_kg_per_h(runs["rpm"], runs["map_kpa"], displacement_m3)
+    t = _features(runs["rpm"], runs["icl_atdc"], runs["ecl_btdc"], runs["map_kpa"], runs["cmv"])
+    t["speed_density_ve"] = np.asarray(runs[OUTPUT], dtype=float) / sd
+    return t, sd
+
+
+def _subset(t: dict, idx) -> dict:
+    return {k: np.asarray(v)[idx] for k, v in t.items()}
+
+
+def build_maf_sensor(runs: dict, *, displacement_m3: float, seed: int = 0,
+                     holdout_fraction: float = 0.1,
+                     criterion: ErrorCriterion | None = None, start: int = 4,
+                     max_hidden: int = 30, n_restarts: int = 3, max_epochs: int = 300,
+                     gamma: float = 1.0, comp_start: int = 2, fired_only: bool = True,
+                     progress: Callable[[str, dict], None] | None = None) -> MafSensor:
+    """Train the sensor on campaign runs (columns of :func:`~enginecal.sensors.runs.read_runs`).
+
+    Runs at the reference ambient (|p_amb − p_ref| ≤ 0.05 kPa) train the reference network;
+    the others the compensation network. ``holdout_fraction`` of each set (stratified by
+    CMV, seeded) is kept out of the search altogether and used only for the validation in
+    ``report`` (never seen by training or structure selection); ``report`` keeps their
+    positions within the reference / ambient subsets (``*_holdout_index``).
+
+    ``fired_only``: runs with net IMEP ≤ 0 are left out (and counted in the report). They lie
+    at nearly closed throttle (MAP ≈ 8–22 kPa on the default engine), where the engine is
+    motored rather than fired (an ECU is in deceleration fuel cut-off there) and the
+    residual-dominated, misfiring cycles make the air flow a different function; on the
+    default engine's campaign they were a third of the runs outside ±5 %.
+    """
+    need = [*MAF_INPUTS, "p_amb_kpa", OUTPUT]
+    missing = [c for c in need if c not in runs]
+    if missing:
+        raise ValueError(f"columns: {missing[0]!r} missing: the MAF sensor needs "
+                         f"{', '.join(need)}")
+    crit = criterion or ErrorCriterion()
+    n_motored = 0
+    if fired_only and "imep_net_kpa" in runs:
+        fired = np.asarray(runs["imep_net_kpa"], dtype=float) > 0.0
+        n_motored = int(np.sum(~fired))
+        runs = _subset(runs, fired)
+    pamb = np.asarray(runs["p_amb_kpa"], dtype=float)
+    is_ref = np.abs(pamb - P_REF_KPA) <= _REF_TOL_KPA
+    if is_ref.sum() < 20:
+        raise ValueError(f"p_amb_kpa: {int(is_ref.sum())} runs at the reference ambient "
+                         f"{P_REF_KPA} kPa: at least 20 are needed (run plan 'maf_reference')")
+    cmv_code = lambda t: (np.asarray(t["cmv"]) == "blocked").astype(int)  # noqa: E731
+    ref_all = _subset(runs, is_ref)
+    fit_i, hold_i = split_indices(len(ref_all["rpm"]), holdout_fraction, seed + 101,
+                                  cmv_code(ref_all))
+    ref_fit, ref_hold = _subset(ref_all, fit_i), _subset(ref_all, hold_i)
+    cb = (lambda row: progress("reference", row)) if progress else None
+    ref_t, sd = reference_training_table(ref_fit, displacement_m3)
+    ref_res = structure_search(ref_t, "speed_density_ve", inputs=list(REF_FEATURES),
+                               start=start, max_hidden=max_hidden, n_restarts=n_restarts,
+                               max_epochs=max_epochs, gamma=gamma, criterion=crit, seed=seed,
+                               stratify="cmv", progress=cb)
+    sensor = MafSensor(reference=ref_res.model, compensation=None,
+                       displacement_m3=float(displacement_m3))
+    report = {"reference": _search_report(ref_res, ref_t, "speed_density_ve", scale=sd),
+              "reference_holdout": error_metrics(ref_hold[OUTPUT],
+                                                 sensor.predict_table(ref_hold),
+                                                 crit.tolerance),
+              "reference_holdout_index": hold_i.tolist()}
+    amb = _subset(runs, ~is_ref)
+    if len(amb["rpm"]) >= 20:
+        fit_i, hold_i = split_indices(len(amb["rpm"]), holdout_fraction, seed + 202,
+                                      cmv_code(amb))
+        amb_fit, amb_hold = _subset(amb, fit_i), _subset(amb, hold_i)
+        base = sensor.components(amb_fit["rpm"], amb_fit["icl_atdc"], amb_fit["ecl_btdc"],
+                                 amb_fit["map_kpa"], amb_fit["cmv"],
+                                 amb_fit["p_amb_kpa"])["similarity"]
+        comp_t = _features(amb_fit["rpm"], amb_fit["icl_atdc"], amb_fit["ecl_btdc"],
+                           amb_fit["map_kpa"], amb_fit["cmv"],
+                           amb_fit["p_amb_kpa"] - P_REF_KPA)
+        comp_t["maf_compensation"] = np.asarray(amb_fit[OUTPUT], dtype=float) / base
+        cb = (lambda row: progress("compensation", row)) if progress else None
+        comp_res = structure_search(comp_t, "maf_compensation", inputs=list(COMP_FEATURES),
+                                    start=comp_start, max_hidden=max_hidden,
+                                    n_restarts=n_restarts, max_epochs=max_epochs, gamma=gamma,
+                                    criterion=crit, seed=seed + 1, stratify="cmv",
+                                    progress=cb)
+        sensor.compensation = comp_res.model
+        hold_pred = sensor.predict_table(amb_hold)
+        uncompensated = MafSensor(reference=sensor.reference, compensation=None,
+                                  displacement_m3=sensor.displacement_m3)
+        raw_ref = sensor.reference_flow(amb_hold["rpm"], amb_hold["icl_atdc"],
+                                        amb_hold["ecl_btdc"], amb_hold["map_kpa"],
+                                        amb_hold["cmv"])
+        report |= {
+            "compensation": _search_report(comp_res, comp_t, "maf_compensation", scale=base),
+            "compensation_factor_range": [float(np.min(comp_t["maf_compensation"])),
+                                          float(np.max(comp_t["maf_compensation"]))],
+            "ambient_holdout": error_metrics(amb_hold[OUTPUT], hold_pred, crit.tolerance),
+            "ambient_holdout_index": hold_i.tolist(),
+            "ambient_holdout_similarity_only": error_metrics(
+                amb_hold[OUTPUT], uncompensated.predict_table(amb_hold), crit.tolerance),
+            "ambient_holdout_no_ambient_handling": error_metrics(amb_hold[OUTPUT], raw_ref,
+                                                                 crit.tolerance),
+        }
+    sensor.report = report | {"criterion": crit.describe(), "seed": seed,
+                              "motored_runs_left_out": n_motored,
+                              "n_reference_runs": int(is_ref.sum()),
+                              "n_ambient_runs": int((~is_ref).sum())}
+    return sensor
+
+
+def _search_report(res, table: dict, output: str, scale=None) -> dict:
+    """Search summary, every try, and the train/test targets and predictions (parity);
+    with ``scale`` (per row) targets and predictions are multiplied by it (air flow)."""
+    s = res.summary()
+    s["history"] = [dict(h) for h in res.history]
+    s["train"] = res.train_metrics
+    s["test"] = res.test_metrics
+    y = np.asarray(table[output], dtype=float)
+    f = np.ones_like(y) if scale is None else np.asarray(scale, dtype=float)
+    for part, idx in (("train", res.train_index), ("test", res.test_index)):
+        sub = {k: np.asarray(v)[idx] for k, v in table.items()}
+        s[f"{part}_target"] = (y[idx] * f[idx]).tolist()
+        s[f"{part}_pred"] = (res.model.predict(sub) * f[idx]).tolist()
+    return s
+
+
+def plot_maf_figures(sensor: MafSensor, out_dir: str | Path, *, runs: dict | None = None,
+                     prefix: str = "maf") -> list[Path]:
+    """Figures of §3.6: Fig. 3-12 (air flow against speed, both CMV), Figs. 3-13/3-14
+    (surfaces over ICL × ECL, unblocked/blocked), Figs. 3-15/3-16 (compensation surfaces over
+    speed × Δp_amb); with ``runs`` also the parity plots of Figs. 3-10/3-11."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    rpm = np.linspace(800, 6400, 60)
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    for map_kpa, ls in ((50.0, ":"), (75.0, "--"), (95.0, "-")):
+        for cmv, color in (("unblocked", "tab:blue"), ("blocked", "tab:red")):
+            c = sensor.components(rpm, 115.0, 111.0, map_kpa, cmv)
+            y = np.where(c["in_domain"], c["air_flow_kg_per_h"], np.nan)
+            ax.plot(rpm, y, ls, color=color, label=f"{cmv}, MAP {map_kpa:.0f} kPa")
+    if runs is not None:
+        for cmv, color in (("unblocked", "tab:blue"), ("blocked", "tab:red")):
+            sel = ((np.asarray(runs["cmv"]) == cmv)
+                   & (np.abs(np.asarray(runs["p_amb_kpa"], float) - P_REF_KPA) <= _REF_TOL_KPA)
+                   & (np.abs(np.asarray(runs["map_kpa"], float) - 95.0) < 3.0))
+            ax.plot(np.asarray(runs["rpm"])[sel], np.asarray(runs[OUTPUT])[sel], "o", ms=3,
+                    color=color, alpha=0.5)
+    ax.set_xlabel("engine speed [rpm]")
+    ax.set_ylabel("cylinder air flow [kg/h]")
+    ax.set_title("Fig. 3-12: virtual MAF, ICL 115 / ECL 111, reference ambient\n"
+                 "(lines: sensor inside its domain; dots: simulated runs at MAP 95±3 kPa)")
+    ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    paths.append(_save(fig, out / f"{prefix}_fig3-12_air_flow_vs_speed.png"))
+
+    icl, ecl = np.meshgrid(np.linspace(95, 135, 25), np.linspace(91, 131, 25))
+    for cmv, fig_no in (("unblocked", "3-13"), ("blocked", "3-14")):
+        fig = plt.figure(figsize=(11, 4.5), constrained_layout=True)
+        for k, (r, m) in enumerate(((2000.0, 60.0), (5000.0, 95.0))):
+            ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+            c = sensor.components(r, icl, ecl, m, cmv)
+            z = np.where(c["in_domain"], c["air_flow_kg_per_h"], np.nan).reshape(icl.shape)
+            ax.plot_surface(icl, ecl, z, cmap="viridis")
+            ax.set_xlabel("ICL [deg ATDC]")
+            ax.set_ylabel("ECL [deg BTDC]")
+            ax.set_zlabel("air flow [kg/h]")
+            ax.set_title(f"{r:.0f} rpm, MAP {m:.0f} kPa")
+        fig.suptitle(f"Fig. {fig_no}: air flow over ICL × ECL, CMV {cmv} (NaN: outside domain)")
+        paths.append(_save(fig, out / f"{prefix}_fig{fig_no}_surface_{cmv}.png"))
+
+    if sensor.compensation is not None:
+        r, dp = np.meshgrid(np.linspace(800, 6400, 25), np.linspace(-30.0, 30.0, 25))
+        for cmv, fig_no in (("unblocked", "3-15"), ("blocked", "3-16")):
+            fig = plt.figure(figsize=(7, 5), constrained_layout=True)
+            ax = fig.add_subplot(1, 1, 1, projection="3d")
+            pamb = P_REF_KPA + dp
+            c = sensor.components(r, 115.0, 111.0, 0.8 * pamb, cmv, pamb)
+            ref = sensor.components(r, 115.0, 111.0, 0.8 * P_REF_KPA, cmv)
+            dm = c["air_flow_kg_per_h"] - ref["air_flow_kg_per_h"]
+            z = np.where(c["in_domain"], dm, np.nan).reshape(r.shape)
+            ax.plot_surface(r, dp, z, cmap="coolwarm")
+            ax.set_xlabel("speed [rpm]")
+            ax.set_ylabel("Δp_amb [kPa]")
+            ax.set_zlabel("Δ air flow [kg/h]")
+            ax.set_title(f"Fig. {fig_no}: ambient-pressure compensation, CMV {cmv}\n"
+                         "MAP = 0.8 p_amb, ICL 115 / ECL 111")
+            paths.append(_save(fig, out / f"{prefix}_fig{fig_no}_compensation_{cmv}.png"))
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def parity_figures(sensor: MafSensor, runs: dict, out_dir: str | Path, *, seed: int = 0,
+                   prefix: str = "maf") -> list[Path]:
+    """Parity plots (Figs. 3-10, 3-11) of both networks on their train/test split."""
+    from enginecal.surrogate.plots import parity_plot
+
+    out = Path(out_dir)
+    paths = []
+    for name, fig_no in (("reference", "3-10"), ("compensation", "3-11")):
+        rep = sensor.report.get(name)
+        model = getattr(sensor, name)
+        if rep is None or model is None:
+            continue
+        paths.append(parity_plot(
+            out / f"{prefix}_fig{fig_no}_parity_{name}.png",
+            train=(np.asarray(rep["train_target"]), np.asarray(rep["train_pred"])),
+            test=(np.asarray(rep["test_target"]), np.asarray(rep["test_pred"])),
+            title=f"Fig. {fig_no}: {name} network {model.structure_} (air flow)",
+            label="air flow [kg/h]"))
+    return paths
+
