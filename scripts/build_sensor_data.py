@@ -42,6 +42,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--skip-campaigns", action="store_true",
                     help="only export the existing stores and rebuild the sensors")
+    ap.add_argument("--sensors", default="maf,burn", help="which sensors to rebuild")
     args = ap.parse_args()
     spec = load_engine()
     WORK.mkdir(parents=True, exist_ok=True)
@@ -55,22 +56,31 @@ def main() -> None:
             run_campaign(table, store, spec, workers=args.workers, timeout_s=40.0)
         exports[name] = export_store(store, DATA / f"{name}_runs.parquet")
         print(f"{name}: -> {exports[name]}")
-    runs, counts = read_runs([exports["maf_reference"], exports["maf_reference2"],
-                              exports["maf"]])
-    maf = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0)
-    maf.report["runs"] = counts
-    temp = fit_temperature_exponent(spec)
-    maf.temperature_exponent = temp["temperature_exponent"]
-    maf.report["temperature_fit"] = temp
-    maf.save(DATA / "maf_sensor.json")
-    print(json.dumps(maf_summary(maf), indent=1))
-    runs, counts = read_runs(exports["burn"])
-    burn = build_burn_sensor(runs, seed=0)
-    burn.report["runs"] = counts
-    burn.save(DATA / "burn_sensor.json")
-    r = burn.report
-    print(f"burn sensor {burn.model.structure_}: criterion met {r['criterion_met']}, test "
-          f"{r['test_within_5pct']:.1%} within ±5 %, hold-out {r['holdout']['within']:.1%}")
+    todo = set(args.sensors.split(","))
+    if "maf" in todo:
+        runs, counts = read_runs([exports["maf_reference"], exports["maf_reference2"],
+                                  exports["maf"]])
+        maf = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0)
+        maf.report["runs"] = counts
+        temp = fit_temperature_exponent(spec)
+        maf.temperature_exponent = temp["temperature_exponent"]
+        maf.report["temperature_fit"] = temp
+        maf.save(DATA / "maf_sensor.json")
+        print(json.dumps(maf_summary(maf), indent=1))
+    if "burn" in todo:
+        runs, counts = read_runs([exports["burn"], exports["maf_reference"],
+                                  exports["maf_reference2"]])
+        # The burn duration does not meet the ±5 % criterion at any size on this data (see
+        # the report); the search is capped at 16 neurons per layer so that a rebuild stays
+        # under ~10 minutes.
+        burn = build_burn_sensor(runs, seed=0, max_hidden=16, progress=lambda r: print(
+            r["structure"], r["restart"], f"{r['test_within']:.3f}", r["reason"], flush=True))
+        burn.report["runs"] = counts
+        burn.save(DATA / "burn_sensor.json")
+        r = burn.report
+        print(f"burn sensor {burn.model.structure_}: criterion met {r['criterion_met']}, "
+              f"test {r['test_within_5pct']:.1%} within ±5 %, hold-out "
+              f"{r['holdout']['within']:.1%}")
 
 
 if __name__ == "__main__":

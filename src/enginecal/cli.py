@@ -738,7 +738,15 @@ def demo(
         console.print(f"campaign {name}: {c['finished']} finished, {c['failed']} failed, "
                       f"{c['pending']} pending -> {c['export']}")
     print_maf_summary(maf["summary"], console)
-    console.print(f"MAF sensor -> {maf['sensor']}")
+    console.print(f"MAF sensor (demo campaigns only) -> {maf['sensor']}")
+    from enginecal.sensors.maf import BUNDLED_SENSOR, MafSensor
+
+    rep = MafSensor.load(BUNDLED_SENSOR).report
+    console.print(
+        f"bundled MAF sensor ({rep['n_reference_runs']} + {rep['n_ambient_runs']} runs): "
+        f"{rep['reference']['structure']} / {rep['compensation']['structure']}, held-out runs "
+        f"within ±5 %: {rep['reference_holdout']['within']:.1%} (reference ambient), "
+        f"{rep['ambient_holdout']['within']:.1%} (0.7-1.3 atm)")
     for fig in figs + maf["figures"]:
         console.print(f"figure: {fig}")
 

@@ -245,7 +245,8 @@ def run_maf_sensor_demo(spec: EngineSpec, stores: list[str], out: Path, engine=N
     temp = fit_temperature_exponent(spec, engine=engine)
     sensor.temperature_exponent = temp["temperature_exponent"]
     sensor.report["temperature_fit"] = temp
-    path = sensor.save(out / "maf_sensor.json")
+    path = sensor.save(out / "demo_maf_sensor.json")  # not work/maf_sensor.json: a 300-run
+    # demo sensor must not shadow the bundled one that `sensor maf predict` falls back to
     figs = plot_maf_figures(sensor, out, runs=runs, prefix="demo_maf")
     figs += parity_figures(sensor, runs, out, prefix="demo_maf")
     return {"summary": maf_summary(sensor) | {"temperature_exponent": temp[

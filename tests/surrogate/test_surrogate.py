@@ -150,7 +150,8 @@ def test_structure_search_grows_until_the_criterion_holds(data):
     sizes = [int(h["structure"].split("-")[1]) for h in res.history]
     assert sizes == sorted(sizes) and sizes[0] == 1  # started small, grew by one
     assert res.structure == res.history[-1]["structure"]
-    assert not any(h["accepted"] for h in res.history[:-1])
+    last = res.history[-1]["structure"]
+    assert not any(h["accepted"] for h in res.history if h["structure"] != last)
     assert res.test_metrics["within"] >= 0.95
     assert res.test_metrics["rmse"] <= 1.5 * res.train_metrics["rmse"]
 

@@ -199,7 +199,7 @@ def maf_build(
     engine: Annotated[Path | None, typer.Option(
         "--engine", help="Engine TOML the campaigns ran on (default: the bundled engine).")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
-    restarts: Annotated[int, typer.Option("--restarts")] = 3,
+    restarts: Annotated[int, typer.Option("--restarts")] = 5,
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
     start: Annotated[int, typer.Option("--start", help="First hidden size (reference).")] = 4,
     max_hidden: Annotated[int, typer.Option("--max-hidden", help="Largest hidden size.")] = 30,
@@ -250,8 +250,8 @@ def maf_summary(sensor) -> dict:
     r = sensor.report
     s = {"reference_structure": sensor.reference.structure_,
          "reference_criterion_met": r["reference"]["criterion_met"],
-         "reference_train_rmse_kg_per_h": r["reference"]["train_rmse"],
-         "reference_test_rmse_kg_per_h": r["reference"]["test_rmse"],
+         "reference_train_rmse_ve": r["reference"]["train_rmse"],  # speed-density η_sd [-]
+         "reference_test_rmse_ve": r["reference"]["test_rmse"],
          "reference_test_within_5pct": r["reference"]["test_within_5pct"],
          "reference_holdout_within_5pct": r["reference_holdout"]["within"],
          "reference_holdout_rmse_kg_per_h": r["reference_holdout"]["rmse"]}
@@ -318,10 +318,12 @@ def maf_predict(
 
 @burn_app.command("build")
 def burn_build(
-    store: Annotated[list[Path], typer.Option("--store", help="Burn campaign store(s).")],
+    store: Annotated[list[Path], typer.Option(
+        "--store", help="Reference-ambient campaign store(s) or exports; repeat (plan burn, "
+        "and maf_reference for the MBT runs).")],
     out: Annotated[Path, typer.Option("--out")] = Path("work/burn_sensor.json"),
     seed: Annotated[int, typer.Option("--seed")] = 0,
-    restarts: Annotated[int, typer.Option("--restarts")] = 3,
+    restarts: Annotated[int, typer.Option("--restarts")] = 5,
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:

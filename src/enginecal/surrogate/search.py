@@ -132,9 +132,11 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
 
     The data are split once (``test_fraction``, ``seed``; stratified by the categorical input
     ``stratify`` if given). For each structure, ``n_restarts`` trainings from independent
-    initial weights are tried; the first accepted one ends the search. If none is accepted
-    up to ``max_hidden`` the best training seen (most test points within tolerance) is
-    returned with ``met = False``. ``progress`` receives each history row.
+    initial weights are made; if any meets the criterion the search ends with the accepted
+    training of lowest test RMSE ("train several times and keep the best", §3.5.2). If none
+    is accepted up to ``max_hidden`` the training of lowest test RMSE is returned with
+    ``met = False`` (its history row says why it failed, e.g. overfitted). ``progress``
+    receives each history row.
     """
     crit = criterion or ErrorCriterion()
     if not (isinstance(start, int) and start >= 1 and isinstance(max_hidden, int)
@@ -153,6 +155,7 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
     history: list[dict] = []
     best = None
     for h in range(start, max_hidden + 1, step):
+        accepted = None
         for r in range(n_restarts):
             m = MLPSurrogate((h, h), gamma=gamma, n_restarts=1, max_epochs=max_epochs,
                              early_stopping=early_stopping, seed=seed * 1000 + h * 37 + r)
@@ -172,12 +175,13 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
             history.append(row)
             if progress:
                 progress(row)
-            overfit = mte["rmse"] > crit.overfit_ratio * mtr["rmse"]
-            key = (not overfit, mte["within"], -mte["rmse"])
+            key = (-mte["rmse"], mte["within"])
             if best is None or key > best[0]:
                 best = (key, m, mtr, mte, ok)
-            if ok:
-                return _finish((key, m, mtr, mte, True), crit, history, tr, te, t0)
+            if ok and (accepted is None or mte["rmse"] < accepted[3]["rmse"]):
+                accepted = (key, m, mtr, mte, True)
+        if accepted is not None:  # the best accepted training of the smallest structure
+            return _finish(accepted, crit, history, tr, te, t0)
     return _finish(best, crit, history, tr, te, t0)
 
 
