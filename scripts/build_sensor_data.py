@@ -35,7 +35,7 @@ def main() -> None:
     from enginecal.doe.store import export_store
     from enginecal.engines.spec import load_engine
     from enginecal.sensors.burn import build_burn_sensor
-    from enginecal.sensors.maf import build_maf_sensor, fit_temperature_exponent
+    from enginecal.sensors.maf import build_maf_sensor
     from enginecal.sensors.runs import read_runs
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -62,9 +62,7 @@ def main() -> None:
                                   exports["maf"]])
         maf = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0)
         maf.report["runs"] = counts
-        temp = fit_temperature_exponent(spec)
-        maf.temperature_exponent = temp["temperature_exponent"]
-        maf.report["temperature_fit"] = temp
+        maf.calibrate_temperature(spec)
         maf.save(DATA / "maf_sensor.json")
         print(json.dumps(maf_summary(maf), indent=1))
     if "burn" in todo:

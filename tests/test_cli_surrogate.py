@@ -112,7 +112,8 @@ def test_sensor_maf_build_and_predict(capsys, tmp_path):
                              for k, v in runs.items()}), p)
     sensor = tmp_path / "maf.json"
     out = ok(capsys, "sensor", "maf", "build", "--store", str(p), "--out", str(sensor),
-             "--restarts", "1", "--epochs", "60", "--max-hidden", "10", "--json")
+             "--restarts", "1", "--epochs", "60", "--max-hidden", "10",
+             "--temperature-exponent", "1", "--json")
     s = json.loads(out)
     assert s["reference_structure"].startswith("5-") and s["compensation_structure"].startswith(
         "6-")

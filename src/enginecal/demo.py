@@ -232,7 +232,6 @@ def run_maf_sensor_demo(spec: EngineSpec, stores: list[str], out: Path, engine=N
     from enginecal.sensors.maf import (
         MAF_INPUTS,
         build_maf_sensor,
-        fit_temperature_exponent,
         parity_figures,
         plot_maf_figures,
     )
@@ -242,13 +241,10 @@ def run_maf_sensor_demo(spec: EngineSpec, stores: list[str], out: Path, engine=N
     sensor = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0,
                               n_restarts=2, max_epochs=200, max_hidden=20)
     sensor.report["runs"] = counts
-    temp = fit_temperature_exponent(spec, engine=engine)
-    sensor.temperature_exponent = temp["temperature_exponent"]
-    sensor.report["temperature_fit"] = temp
+    sensor.calibrate_temperature(spec, engine=engine)
     path = sensor.save(out / "demo_maf_sensor.json")  # not work/maf_sensor.json: a 300-run
     # demo sensor must not shadow the bundled one that `sensor maf predict` falls back to
     figs = plot_maf_figures(sensor, out, runs=runs, prefix="demo_maf")
     figs += parity_figures(sensor, runs, out, prefix="demo_maf")
-    return {"summary": maf_summary(sensor) | {"temperature_exponent": temp[
-                "temperature_exponent"]}, "sensor": str(path),
+    return {"summary": maf_summary(sensor), "sensor": str(path),
             "figures": [str(f) for f in figs]}

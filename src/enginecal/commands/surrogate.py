@@ -203,6 +203,9 @@ def maf_build(
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
     start: Annotated[int, typer.Option("--start", help="First hidden size (reference).")] = 4,
     max_hidden: Annotated[int, typer.Option("--max-hidden", help="Largest hidden size.")] = 30,
+    temperature_exponent: Annotated[float | None, typer.Option(
+        "--temperature-exponent", help="n of ṁ ∝ (T_ref/T)^n; default: measured on the "
+        "engine (9 high-fidelity runs at T_ref ± 30 K).")] = None,
     figures: Annotated[Path | None, typer.Option(
         "--figures", help="Folder for the §3.6 figures.")] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
@@ -224,6 +227,10 @@ def maf_build(
                               n_restarts=restarts, max_epochs=epochs, start=start,
                               max_hidden=max_hidden)
     sensor.report["runs"] = counts
+    if temperature_exponent is None:
+        sensor.calibrate_temperature(spec)
+    else:
+        sensor.temperature_exponent = float(temperature_exponent)
     sensor.save(out)
     if figures is not None:
         plot_maf_figures(sensor, figures, runs=runs)
@@ -265,6 +272,7 @@ def maf_summary(sensor) -> dict:
                   r["ambient_holdout_similarity_only"]["within"],
               "ambient_holdout_within_5pct_without_ambient_handling":
                   r["ambient_holdout_no_ambient_handling"]["within"]}
+    s["temperature_exponent"] = sensor.temperature_exponent
     s["runs"] = r.get("runs")
     return s
 

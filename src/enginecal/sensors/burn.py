@@ -13,8 +13,6 @@ known: ``burn_sensor.predict(inputs)`` takes a dict of columns (``rpm``, ``icl_a
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +27,7 @@ from enginecal.surrogate import (
     split_indices,
     structure_search,
 )
-from enginecal.surrogate.store import model_to_dict
+from enginecal.surrogate.store import model_to_dict, read_json_file, write_json_file
 
 __all__ = ["BURN_INPUTS", "BurnDurationSensor", "build_burn_sensor"]
 
@@ -66,24 +64,12 @@ class BurnDurationSensor:
                 "report": self.report}
 
     def save(self, path: str | Path) -> Path:
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        os.replace(tmp, p)
-        return p
+        """Write the sensor as one JSON file (atomically)."""
+        return write_json_file(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> BurnDurationSensor:
-        p = Path(path)
-        if not p.is_file():
-            raise ValueError(f"sensor: {str(p)!r}: file not found")
-        try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"sensor: {str(p)!r}: not valid JSON: {exc}") from None
-        if not isinstance(d, dict) or d.get("format") != _FORMAT:
-            raise ValueError(f"sensor: {str(p)!r}: not an enginecal burn-duration sensor file")
+        d = read_json_file(path, "sensor", _FORMAT, "burn-duration sensor")
         return cls(model=model_from_dict(d["model"], "burn sensor"),
                    report=dict(d.get("report", {})))
 
@@ -116,9 +102,7 @@ def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.
                            max_hidden=max_hidden, n_restarts=n_restarts, max_epochs=max_epochs,
                            gamma=gamma, criterion=crit, seed=seed, stratify="cmv",
                            progress=progress)
-    from enginecal.sensors.maf import _search_report
-
-    rep = _search_report(res, fit_t, OUTPUT)
+    rep = res.report(fit_t, OUTPUT)
     rep["holdout"] = error_metrics(np.asarray(hold[OUTPUT], dtype=float),
                                    res.model.predict(_features(hold)), crit.tolerance)
     rep["holdout_index"] = hold_i.tolist()

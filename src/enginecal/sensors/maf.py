@@ -40,8 +40,6 @@ of k: the structure-search criterion (±5 %) on k is the criterion on the sensor
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,7 +54,7 @@ from enginecal.surrogate import (
     split_indices,
     structure_search,
 )
-from enginecal.surrogate.store import model_to_dict
+from enginecal.surrogate.store import model_to_dict, read_json_file, write_json_file
 
 __all__ = ["BUNDLED_SENSOR", "COMP_INPUTS", "MAF_INPUTS", "P_REF_KPA", "T_REF_K", "MafSensor",
            "build_maf_sensor", "fit_temperature_exponent", "parity_figures", "plot_maf_figures",
@@ -140,6 +138,14 @@ class MafSensor:
         return self.components(rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa,
                                t_amb_k)["air_flow_kg_per_h"]
 
+    def calibrate_temperature(self, spec, engine=None) -> dict:
+        """Measure the temperature exponent on the engine (:func:`fit_temperature_exponent`),
+        store it and its data in the sensor; returns the fit."""
+        fit = fit_temperature_exponent(spec, engine=engine)
+        self.temperature_exponent = fit["temperature_exponent"]
+        self.report["temperature_fit"] = fit
+        return fit
+
     def reference_flow(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv) -> np.ndarray:
         """The reference network alone at the given MAP [kg/h] (no ambient handling)."""
         q = _features(rpm, icl_atdc, ecl_btdc, map_kpa, cmv)
@@ -165,24 +171,11 @@ class MafSensor:
 
     def save(self, path: str | Path) -> Path:
         """Write the sensor as one JSON file (atomically)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1))
-        os.replace(tmp, p)
-        return p
+        return write_json_file(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> MafSensor:
-        p = Path(path)
-        if not p.is_file():
-            raise ValueError(f"sensor: {str(p)!r}: file not found")
-        try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"sensor: {str(p)!r}: not valid JSON: {exc}") from None
-        if not isinstance(d, dict) or d.get("format") != _FORMAT:
-            raise ValueError(f"sensor: {str(p)!r}: not an enginecal MAF sensor file")
+        d = read_json_file(path, "sensor", _FORMAT, "MAF sensor")
         comp = d.get("compensation")
         return cls(reference=model_from_dict(d["reference"], "sensor reference"),
                    compensation=None if comp is None else model_from_dict(comp, "sensor "
@@ -299,7 +292,7 @@ def build_maf_sensor(runs: dict, *, displacement_m3: float, seed: int = 0,
                                stratify="cmv", progress=cb)
     sensor = MafSensor(reference=ref_res.model, compensation=None,
                        displacement_m3=float(displacement_m3))
-    report = {"reference": _search_report(ref_res, ref_t, "speed_density_ve", scale=sd),
+    report = {"reference": ref_res.report(ref_t, "speed_density_ve", scale=sd),
               "reference_holdout": error_metrics(ref_hold[OUTPUT],
                                                  sensor.predict_table(ref_hold),
                                                  crit.tolerance),
@@ -331,7 +324,7 @@ def build_maf_sensor(runs: dict, *, displacement_m3: float, seed: int = 0,
                                         amb_hold["ecl_btdc"], amb_hold["map_kpa"],
                                         amb_hold["cmv"])
         report |= {
-            "compensation": _search_report(comp_res, comp_t, "maf_compensation", scale=base),
+            "compensation": comp_res.report(comp_t, "maf_compensation", scale=base),
             "compensation_factor_range": [float(np.min(comp_t["maf_compensation"])),
                                           float(np.max(comp_t["maf_compensation"]))],
             "ambient_holdout": error_metrics(amb_hold[OUTPUT], hold_pred, crit.tolerance),
@@ -346,22 +339,6 @@ def build_maf_sensor(runs: dict, *, displacement_m3: float, seed: int = 0,
                               "n_reference_runs": int(is_ref.sum()),
                               "n_ambient_runs": int((~is_ref).sum())}
     return sensor
-
-
-def _search_report(res, table: dict, output: str, scale=None) -> dict:
-    """Search summary, every try, and the train/test targets and predictions (parity);
-    with ``scale`` (per row) targets and predictions are multiplied by it (air flow)."""
-    s = res.summary()
-    s["history"] = [dict(h) for h in res.history]
-    s["train"] = res.train_metrics
-    s["test"] = res.test_metrics
-    y = np.asarray(table[output], dtype=float)
-    f = np.ones_like(y) if scale is None else np.asarray(scale, dtype=float)
-    for part, idx in (("train", res.train_index), ("test", res.test_index)):
-        sub = {k: np.asarray(v)[idx] for k, v in table.items()}
-        s[f"{part}_target"] = (y[idx] * f[idx]).tolist()
-        s[f"{part}_pred"] = (res.model.predict(sub) * f[idx]).tolist()
-    return s
 
 
 def plot_maf_figures(sensor: MafSensor, out_dir: str | Path, *, runs: dict | None = None,

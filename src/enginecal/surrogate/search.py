@@ -110,6 +110,22 @@ class SearchResult:
     test_index: np.ndarray | None = None
     seconds: float = 0.0
 
+    def report(self, table: dict, output: str, scale=None) -> dict:
+        """:meth:`summary`, every try, and the train/test targets and predictions on
+        ``table`` (the searched data; for parity plots). With ``scale`` (per row) targets
+        and predictions are multiplied by it (e.g. η_sd back to air flow)."""
+        s = self.summary()
+        s["history"] = [dict(h) for h in self.history]
+        s["train"] = self.train_metrics
+        s["test"] = self.test_metrics
+        y = np.asarray(table[output], dtype=float)
+        f = np.ones_like(y) if scale is None else np.asarray(scale, dtype=float)
+        for part, idx in (("train", self.train_index), ("test", self.test_index)):
+            sub = {k: np.asarray(v)[idx] for k, v in table.items()}
+            s[f"{part}_target"] = (y[idx] * f[idx]).tolist()
+            s[f"{part}_pred"] = (self.model.predict(sub) * f[idx]).tolist()
+        return s
+
     def summary(self) -> dict:
         return {"structure": self.structure, "criterion_met": self.met,
                 "criterion": self.criterion.describe(),

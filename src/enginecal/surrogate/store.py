@@ -25,7 +25,7 @@ from enginecal.surrogate.domain import ValidityDomain
 from enginecal.surrogate.mlp import MLPSurrogate
 
 __all__ = ["FORMAT", "export_onnx", "load_model", "model_from_dict", "model_to_dict",
-           "save_model"]
+           "read_json_file", "save_model", "write_json_file"]
 
 FORMAT = "enginecal.surrogate.mlp"
 VERSION = 1
@@ -105,13 +105,34 @@ def _atomic_write(path: Path, write) -> Path:
     return path
 
 
+def write_json_file(path: str | Path, obj: dict) -> Path:
+    """Write ``obj`` as indented JSON, atomically (temporary name, then rename)."""
+    return _atomic_write(Path(path), lambda t: t.write_text(json.dumps(obj, indent=1)))
+
+
+def read_json_file(path: str | Path, field: str, fmt: str | None = None,
+                   what: str = "") -> dict:
+    """A JSON object from ``path``; one-line errors name ``field``. With ``fmt`` the object's
+    ``format`` must equal it (else "not an enginecal <what> file")."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{field}: {str(p)!r}: file not found")
+    try:
+        d = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{field}: {str(p)!r}: not valid JSON: {exc}") from None
+    if fmt is not None and (not isinstance(d, dict) or d.get("format") != fmt):
+        raise ValueError(f"{field}: {str(p)!r}: not an enginecal {what} file")
+    return d
+
+
 def save_model(model: MLPSurrogate, path: str | Path, extra: dict | None = None) -> Path:
     """Write ``MODEL.json`` or ``MODEL.npz`` (by extension) atomically."""
     p = Path(path)
     d = model_to_dict(model, extra if extra is not None else getattr(model, "extra_", None))
     ext = p.suffix.lower()
     if ext == ".json":
-        return _atomic_write(p, lambda t: t.write_text(json.dumps(d, indent=1)))
+        return write_json_file(p, d)
     if ext == ".npz":
         arrays = {k: np.asarray(d.pop(k), dtype=float) for k in _ARRAYS}
         arrays["domain_points"] = np.asarray(d["domain"].pop("points"), dtype=float)
@@ -131,11 +152,7 @@ def load_model(path: str | Path) -> MLPSurrogate:
         raise ValueError(f"model: {str(p)!r}: file not found")
     ext = p.suffix.lower()
     if ext == ".json":
-        try:
-            d = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"model: {str(p)!r}: not valid JSON: {exc}") from None
-        return model_from_dict(d, f"model {str(p)!r}")
+        return model_from_dict(read_json_file(p, "model"), f"model {str(p)!r}")
     if ext == ".npz":
         try:
             with np.load(p, allow_pickle=False) as z:
