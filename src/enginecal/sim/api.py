@@ -1,0 +1,84 @@
+"""One-call simulation for the public API: ``enginecal.simulate(rpm=2000, bmep_kpa=200)``.
+
+Building an :class:`~enginecal.sim.engine.Engine` (1-D network, flame-front tables, compiled
+kernels) takes seconds; :func:`engine_for` keeps one per engine (keyed by its spec hash) so
+repeated calls from a notebook or a script pay it once.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    from enginecal.engines.spec import EngineSpec
+    from enginecal.sim.engine import Engine, EngineSolution
+    from enginecal.sim.operating_point import OperatingPoint
+
+__all__ = ["engine_for", "simulate"]
+
+_ENGINES: dict[str, Engine] = {}
+_MAX_CACHED = 4
+
+
+def engine_for(spec: EngineSpec | str | None = None) -> Engine:
+    """The simulation engine of ``spec`` (an :class:`EngineSpec`, a TOML path, or None for the
+    bundled default engine), built once per spec hash and reused."""
+    from enginecal.engines.spec import EngineSpec, load_engine
+    from enginecal.sim.engine import Engine
+
+    if not isinstance(spec, EngineSpec):
+        spec = load_engine(spec)
+    key = spec.spec_hash()
+    eng = _ENGINES.get(key)
+    if eng is None:
+        if len(_ENGINES) >= _MAX_CACHED:
+            _ENGINES.pop(next(iter(_ENGINES)))
+        eng = _ENGINES[key] = Engine(spec)
+    return eng
+
+
+def simulate(point: OperatingPoint | dict[str, Any] | None = None, *,
+             engine: Engine | EngineSpec | str | None = None,
+             warm_start: dict | None = None, record_traces: bool = False,
+             **fields: Any) -> EngineSolution:
+    """Simulate one converged steady operating point of the high-fidelity engine.
+
+    Parameters
+    ----------
+    point : OperatingPoint or dict, optional
+        The operating point; or give its fields as keywords (``rpm`` [rev/min],
+        ``throttle_dia_cm`` [cm] or ``bmep_kpa`` [kPa], ``icl_atdc`` / ``ecl_btdc`` [deg],
+        ``spark_btdc`` [deg BTDC] or ``"mbt"``, ``cmv``, ``p_amb_kpa`` [kPa], ``t_amb_k`` [K],
+        ``phi`` [-]).
+    engine : Engine, EngineSpec or path, optional
+        A built engine, a spec, or an engine TOML; default the bundled engine.
+    warm_start : dict, optional
+        ``EngineSolution.warm_start`` of a neighbouring point (fewer cycles to converge).
+    record_traces : bool
+        Keep crank-angle traces of the last cycle in the solution.
+
+    Returns
+    -------
+    EngineSolution
+        ``outputs`` holds the docs/design.md §6.1 keys (``bmep_kpa``, ``bsfc_g_per_kwh``,
+        ``residual_fraction``, ...).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> sol = ec.simulate(rpm=2000, throttle_dia_cm=1.6, spark_btdc=25)  # doctest: +SKIP
+    >>> round(sol.outputs["bmep_kpa"])  # doctest: +SKIP
+    """
+    from enginecal.sim.engine import Engine, run_operating_point
+    from enginecal.sim.operating_point import OperatingPoint
+
+    if point is None:
+        point = OperatingPoint(**fields)
+    elif isinstance(point, dict):
+        point = OperatingPoint(**{**point, **fields})
+    elif fields:
+        point = point.model_copy(update=fields)
+        point = OperatingPoint(**point.model_dump())
+    eng = engine if isinstance(engine, Engine) else engine_for(engine)
+    point.check_against(eng.spec)
+    return run_operating_point(eng, point, warm_start, record_traces=record_traces)
