@@ -29,7 +29,7 @@ CAMPAIGNS = (("maf_reference", 1000, 1, "maf_reference"), ("maf", 400, 2, "maf")
 
 
 def main() -> None:
-    from enginecal.commands.surrogate import maf_summary
+    from enginecal.cli.sensor import maf_summary
     from enginecal.doe.campaign import run_campaign
     from enginecal.doe.plan import load_plan
     from enginecal.doe.store import export_store

@@ -228,7 +228,7 @@ def run_campaign_demo(spec: EngineSpec, out: Path,
 
 def run_maf_sensor_demo(spec: EngineSpec, stores: list[str], out: Path, engine=None) -> dict:
     """Build the virtual MAF sensor (Fig. 3-7) from the demo campaigns; write its figures."""
-    from enginecal.commands.surrogate import maf_summary
+    from enginecal.cli.sensor import maf_summary
     from enginecal.sensors.maf import (
         MAF_INPUTS,
         build_maf_sensor,

@@ -16,7 +16,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from enginecal.commands.stability import stability_app
+from enginecal.cli.stability import stability_app
 from enginecal.engines.spec import load_engine
 from enginecal.sensors.stability import (
     CANDIDATES,

@@ -23,10 +23,12 @@ from rich.console import Console
 
 from enginecal.engines.spec import load_engine
 
+app = typer.Typer()
 stability_app = typer.Typer(
     help="Combustion-stability virtual sensor: COV of IMEP by regression (chapter 4).",
     no_args_is_help=True,
 )
+app.add_typer(stability_app, name="stability")
 
 
 @stability_app.command("collect")
@@ -157,4 +159,4 @@ def _finite(x):
     return x
 
 
-__all__ = ["stability_app"]
+__all__ = ["app", "stability_app"]

@@ -13,7 +13,7 @@ import pytest
 
 from enginecal.cli import main
 
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).parent / "sensors"))
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).parents[1] / "sensors"))
 from test_maf_unit import synthetic_runs
 
 

@@ -161,7 +161,7 @@ def test_main_formats_plain_value_and_pydantic_errors(
     """Any command raising ValueError / ValidationError gets `error:` lines and exit 2."""
     from pydantic import ValidationError
 
-    from enginecal import cli
+    from enginecal.cli import engine as cli
     from enginecal.engines import EngineSpec
 
     def plain(path: object) -> None:

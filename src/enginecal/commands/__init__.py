@@ -1,1 +1,0 @@
-"""Typer sub-apps of the enginecal CLI, one module per stage."""
