@@ -1,8 +1,10 @@
-"""DoE plan files and sampling (SYSTEM.md §6.3; dissertation Table 3-2, chapter 5).
+"""DoE plan files and sampling (docs/design.md §6.3; dissertation Table 3-2, chapter 5).
 
-A plan (TOML) names factors with ranges and kinds, constraints and a sampling method::
+A plan (TOML) names its run kind, factors with ranges and kinds, constraints and a sampling
+method::
 
     name = "maf"
+    kind = "point"                      # the run kind (enginecal.doe.runners): point | testcell
     method = "lhs"                      # lhs | sobol | factorial
     [factors.rpm]
     kind = "continuous"                 # continuous | integer | categorical
@@ -15,6 +17,14 @@ A plan (TOML) names factors with ranges and kinds, constraints and a sampling me
     expr = "cmv == 'unblocked' or rpm <= 3000"   # a row is kept only if true
     [fixed]
     spark_btdc = "mbt"                  # constant inputs added to every row
+
+Optional plan keys: ``split_by = "cmv"`` (a categorical factor: one design of ``n`` rows per
+level, the level's design drawn with seed ``seed · 1000 + k`` for its index k — the
+per-CMV designs of the stability collection), ``candidates`` (number of LHS candidates of the
+maximin selection, default :data:`N_CANDIDATES`) and ``seed_column`` (a column of per-row
+seeds, ``numpy.random.default_rng(seed).integers(0, 2**31 - 1, size=rows)``, for run kinds
+with random perturbations). A continuous factor may give ``digits`` (sampled values rounded
+to that many decimals).
 
 Sampling. Every factor (categorical ones too) is one dimension of a unit design ``u`` in
 [0, 1)^d, mapped per factor: continuous ``low + u (high - low)``; integer
@@ -60,6 +70,7 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -68,11 +79,13 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 from scipy.spatial import cKDTree
 from scipy.stats import qmc
+
+from enginecal.doe.runners import DEFAULT_KIND, runner_names
+from enginecal.errors import EnginecalError, bad, one_line
+from enginecal.io import check_input_file, check_output_path, read_table, write_table
 
 __all__ = [
     "BUNDLED_PLANS",
@@ -87,17 +100,36 @@ __all__ = [
     "maximin_lhs",
     "parse_plan",
     "read_plan_table",
+    "write_plan_table",
 ]
 
-BUNDLED_PLANS = ("burn", "calibration", "maf", "maf_reference")
+BUNDLED_PLANS = ("burn", "calibration", "maf", "maf_reference", "stability")
 N_CANDIDATES = 50  # LHS candidates for the maximin selection
+MAX_RUNS = 100_000
+"""The most rows one plan may have (100 000 engine runs of seconds each are already days)."""
 _MAX_GROW = 40  # rejection: at most this many enlargements of the oversampled design
 _MAX_POINTS = 2_000_000
-_META_PREFIX = b"enginecal.plan."
+_META_PREFIX = "enginecal.plan."
+_MAX_PLAN_BYTES = 1_000_000
 
 
-class PlanError(ValueError):
-    """A bad plan or sampling request; the message is one line ``<field>: <value>: <allowed>``."""
+class PlanError(EnginecalError):
+    """A bad plan or sampling request; the message is one line ``<field>: <value>: <allowed>``.
+
+    ``PlanError(line)`` takes an already formatted line; ``PlanError(field, value, allowed)``
+    formats one as :class:`~enginecal.errors.EnginecalError` does.
+    """
+
+    def __init__(self, field: str, value: Any = None, allowed: Any = None, **kw: Any):
+        if value is None and allowed is None:
+            line = one_line(field, 600)
+            f, _, rest = line.partition(": ")
+            v, _, a = rest.partition(": ")
+            self.field, self.value, self.allowed = f, v, a
+            self.lines = [line]
+            ValueError.__init__(self, line)
+        else:
+            super().__init__(field, value, allowed, **kw)
 
 
 Scalar = str | int | float | bool
@@ -114,6 +146,7 @@ class Factor(BaseModel):
     levels: list[Scalar] | None = None
     n_levels: int | None = None
     scale: Literal["linear", "log"] = "linear"
+    digits: int | None = None
 
 
 class Constraint(BaseModel):
@@ -131,17 +164,45 @@ class PlanSpec(BaseModel):
 
     name: str
     description: str = ""
+    kind: str = DEFAULT_KIND
     method: Literal["lhs", "sobol", "factorial"] = "lhs"
     factors: dict[str, Factor]
     constraints: list[Constraint] = []
     fixed: dict[str, Scalar] = {}
+    split_by: str | None = None
+    candidates: int = N_CANDIDATES
+    seed_column: str | None = None
 
     @model_validator(mode="after")
     def _check(self) -> PlanSpec:
         if not self.factors:
             raise ValueError("factors: {}: at least one factor is needed")
+        if self.kind not in runner_names():
+            raise ValueError(f"kind: {self.kind!r}: run kinds are {', '.join(runner_names())}")
+        if len(self.name) > 200 or not self.name.isprintable():
+            raise ValueError(f"name: {one_line(repr(self.name), 60)}: a printable name of at "
+                             "most 200 characters")
         for name, f in self.factors.items():
             _check_factor(name, f, self.method)
+        for name, v in self.fixed.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"fixed.{name}: {v!r}: must be a finite number")
+        if not 1 <= self.candidates <= 1000:
+            raise ValueError(f"candidates: {self.candidates!r}: must be 1 to 1000")
+        if self.split_by is not None:
+            f = self.factors.get(self.split_by)
+            if f is None or f.kind != "categorical":
+                raise ValueError(f"split_by: {self.split_by!r}: must name a categorical factor")
+            if self.method == "factorial":
+                raise ValueError(f"split_by: {self.split_by!r}: not with a factorial plan "
+                                 "(the grid already has every level)")
+            if len(self.factors) < 2:
+                raise ValueError(f"split_by: {self.split_by!r}: needs another factor to sample")
+        if self.seed_column is not None and (
+                self.seed_column in self.factors or self.seed_column in self.fixed
+                or self.seed_column == "run_id" or not self.seed_column.isidentifier()):
+            raise ValueError(f"seed_column: {self.seed_column!r}: a new column name (not a "
+                             "factor, fixed input or 'run_id')")
         for name in self.fixed:
             if name in self.factors or name == "run_id":
                 raise ValueError(
@@ -158,6 +219,12 @@ class PlanSpec(BaseModel):
         for v in d["factors"].values():  # the default scale is left out: older plans keep
             if v.get("scale") == "linear":  # their hash
                 del v["scale"]
+            if v.get("digits") is None:
+                del v["digits"]
+        for key, default in (("kind", DEFAULT_KIND), ("split_by", None),
+                             ("candidates", N_CANDIDATES), ("seed_column", None)):
+            if d.get(key) == default:  # defaults left out: older plans keep their hash
+                del d[key]
         d["factors"] = [[k, v] for k, v in d["factors"].items()]
         d["fixed"] = sorted(d["fixed"].items())
         return json.dumps(d, sort_keys=True, separators=(",", ":"))
@@ -170,6 +237,8 @@ class PlanSpec(BaseModel):
 
     def sample(self, n: int | None = None, seed: int = 0) -> PlanTable:
         """Draw n rows (``n`` may be None for a factorial plan: the full constrained grid)."""
+        if not _is_int(seed) or not 0 <= seed < 2**32:
+            raise PlanError(f"seed: {seed!r}: a whole number, 0 to 2**32 - 1")
         if self.method == "factorial":
             cols = self._factorial()
             size = len(next(iter(cols.values())))
@@ -177,26 +246,54 @@ class PlanSpec(BaseModel):
                 raise PlanError(f"n: {n!r}: factorial plan {self.name!r} has {size} runs; "
                                 f"pass n=None or n={size}")
             n = size
+            total = n
         else:
+            n_levels = len(self.factors[self.split_by].levels) if self.split_by else 1
             if not _is_int(n) or n <= 0:
                 raise PlanError(f"n: {n!r}: must be a positive integer")
-            cols = self._sample_qmc(n, seed)
+            if n > MAX_RUNS // n_levels:
+                per = " per level of " + self.split_by if self.split_by else ""
+                raise PlanError(f"n: {n!r}: at most {MAX_RUNS // n_levels}{per}")
+            if self.split_by:
+                parts = []
+                sub = {k: f for k, f in self.factors.items() if k != self.split_by}
+                for k, level in enumerate(self.factors[self.split_by].levels):
+                    c = self._sample_qmc(n, seed * 1000 + k, sub, {self.split_by: level})
+                    c[self.split_by] = np.full(n, level, dtype=object)
+                    parts.append(c)
+                cols = {k: np.concatenate([np.asarray(p[k], dtype=object) for p in parts])
+                        for k in self.factors}
+                total = n * n_levels
+            else:
+                cols = self._sample_qmc(n, seed)
+                total = n
         names = list(self.factors)
+        seeds = (np.random.default_rng(seed).integers(0, 2**31 - 1, size=total)
+                 if self.seed_column else None)
         rows = []
-        for i in range(n):
+        for i in range(total):
             row: dict[str, Any] = {"run_id": i}
             for k in names:
-                row[k] = _py(cols[k][i])
+                v = _py(cols[k][i])
+                digits = self.factors[k].digits
+                row[k] = round(float(v), digits) if digits is not None else v
             row.update(self.fixed)
+            if seeds is not None:
+                row[self.seed_column] = int(seeds[i])
             rows.append(row)
-        return PlanTable(rows=rows, columns=["run_id", *names, *self.fixed],
+        extra = [self.seed_column] if self.seed_column else []
+        return PlanTable(rows=rows, columns=["run_id", *names, *self.fixed, *extra],
                          plan_hash=self.plan_hash(n, seed), seed=seed, name=self.name,
-                         plan_json=self.canonical_json())
+                         plan_json=self.canonical_json(), kind=self.kind)
 
     # ------------------------------------------------------------------ private
-    def _map(self, u: np.ndarray) -> dict[str, np.ndarray]:
+    def _map(self, u: np.ndarray, factors: Mapping[str, Factor] | None = None,
+             const: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
         out = {}
-        for j, (name, f) in enumerate(self.factors.items()):
+        factors = self.factors if factors is None else factors
+        for k, v in (const or {}).items():
+            out[k] = np.full(len(u), v, dtype=object)
+        for j, (name, f) in enumerate(factors.items()):
             x = u[:, j]
             if f.kind == "continuous" and f.scale == "log":
                 out[name] = f.low * (f.high / f.low) ** x
@@ -219,31 +316,33 @@ class PlanSpec(BaseModel):
             ok &= val
         return ok
 
-    def _sample_qmc(self, n: int, seed: int) -> dict[str, np.ndarray]:
-        d = len(self.factors)
+    def _sample_qmc(self, n: int, seed: int, factors: Mapping[str, Factor] | None = None,
+                    const: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
+        factors = self.factors if factors is None else factors
+        d = len(factors)
         m = n
         for _ in range(_MAX_GROW):
             if self.method == "sobol":
                 u = _sobol(d, m, seed)
-                kept = self._kept_first(u, n)
+                kept = self._kept_first(u, n, factors, const)
                 if kept is not None:
-                    return self._map(u[kept])
-                n_ok = int(self._keep(self._map(u), len(u)).sum())
+                    return self._map(u[kept], factors, const)
+                n_ok = int(self._keep(self._map(u, factors, const), len(u)).sum())
             else:
                 best, best_d, n_ok = None, -1.0, 0
-                for k in range(N_CANDIDATES):
+                for k in range(self.candidates):
                     u = _lhs(d, m, seed, k)
-                    kept = self._kept_first(u, n)
+                    kept = self._kept_first(u, n, factors, const)
                     if kept is None:
                         if k == 0:  # candidate 0 decides whether m is large enough
-                            n_ok = int(self._keep(self._map(u), m).sum())
+                            n_ok = int(self._keep(self._map(u, factors, const), m).sum())
                             break
                         continue
                     dist = _min_distance(u[kept])
                     if dist > best_d:
                         best, best_d = u[kept], dist
                 if best is not None:
-                    return self._map(best)
+                    return self._map(best, factors, const)
             if m >= _MAX_POINTS:
                 break
             if n_ok == 0 and m >= 100_000:
@@ -252,10 +351,11 @@ class PlanSpec(BaseModel):
         raise PlanError(f"constraints: {[c.expr for c in self.constraints]!r}: too few sampled "
                         f"points satisfy the constraints for n={n}; relax them")
 
-    def _kept_first(self, u: np.ndarray, n: int) -> np.ndarray | None:
+    def _kept_first(self, u: np.ndarray, n: int, factors: Mapping[str, Factor] | None = None,
+                    const: Mapping[str, Any] | None = None) -> np.ndarray | None:
         if not self.constraints:
             return np.arange(n) if len(u) >= n else None
-        idx = np.flatnonzero(self._keep(self._map(u), len(u)))
+        idx = np.flatnonzero(self._keep(self._map(u, factors, const), len(u)))
         return idx[:n] if len(idx) >= n else None
 
     def _factorial(self) -> dict[str, np.ndarray]:
@@ -280,6 +380,7 @@ class PlanTable:
     seed: int
     name: str
     plan_json: str = field(default="", repr=False)
+    kind: str = DEFAULT_KIND
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -287,34 +388,76 @@ class PlanTable:
     def column(self, name: str) -> list[Any]:
         return [r[name] for r in self.rows]
 
-    def to_parquet(self, path: str | Path) -> Path:
-        """Write the rows; plan name, hash, seed and plan JSON go in the schema metadata."""
-        path = Path(path)
-        table = pa.Table.from_pylist(self.rows)
-        table = table.select(self.columns)
-        meta = dict(table.schema.metadata or {})
-        meta.update({_META_PREFIX + b"name": self.name.encode(),
-                     _META_PREFIX + b"hash": self.plan_hash.encode(),
-                     _META_PREFIX + b"seed": str(self.seed).encode(),
-                     _META_PREFIX + b"json": self.plan_json.encode()})
-        pq.write_table(table.replace_schema_metadata(meta), path)
-        return path
+    def subset(self, keep) -> PlanTable:
+        """The rows for which ``keep(row)`` is true (same plan, hash and run ids)."""
+        return PlanTable(rows=[r for r in self.rows if keep(r)], columns=list(self.columns),
+                         plan_hash=self.plan_hash, seed=self.seed, name=self.name,
+                         plan_json=self.plan_json, kind=self.kind)
+
+    def to_parquet(self, path: str | os.PathLike[str]) -> Path:
+        """Write the rows atomically; plan name, kind, hash, seed and plan JSON go in the
+        schema metadata."""
+        import pyarrow as pa
+
+        table = pa.Table.from_pylist(self.rows).select(self.columns)
+        meta = {_META_PREFIX + "name": self.name, _META_PREFIX + "hash": self.plan_hash,
+                _META_PREFIX + "seed": str(self.seed), _META_PREFIX + "json": self.plan_json,
+                _META_PREFIX + "kind": self.kind}
+        return write_table(path, table, "out", metadata=meta)
 
 
-def read_plan_table(path: str | Path) -> PlanTable:
-    """Read a table written by :meth:`PlanTable.to_parquet`."""
-    table = pq.read_table(path)
-    meta = table.schema.metadata or {}
+def read_plan_table(path: str | os.PathLike[str], field: str = "plan") -> PlanTable:
+    """Read a table written by :meth:`PlanTable.to_parquet` (one-line errors for a missing,
+    empty, corrupt or foreign file, duplicate run ids and non-finite values)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    p = check_input_file(path, field)
+    shown = one_line(repr(str(p)), 200)
+    if p.suffix.lower() not in (".parquet", ".pq"):
+        raise PlanError(f"{field}: {shown}: a plan table (.parquet) from 'doe plan' is needed")
     try:
-        name = meta[_META_PREFIX + b"name"].decode()
-        h = meta[_META_PREFIX + b"hash"].decode()
-        seed = int(meta[_META_PREFIX + b"seed"].decode())
-    except KeyError:
-        raise PlanError(f"path: {str(path)!r}: not an enginecal plan table (no plan metadata)"
+        meta = pq.read_schema(p).metadata or {}
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise bad(field, shown, f"not a readable parquet file ({one_line(exc, 160)})") from None
+    meta = {k.decode("utf-8", "replace"): v.decode("utf-8", "replace") for k, v in meta.items()}
+    try:
+        name = meta[_META_PREFIX + "name"]
+        h = meta[_META_PREFIX + "hash"]
+        seed = int(meta[_META_PREFIX + "seed"])
+    except (KeyError, ValueError):
+        raise PlanError(f"{field}: {shown}: not an enginecal plan table (no plan metadata)"
                         ) from None
-    return PlanTable(rows=table.to_pylist(), columns=list(table.column_names), plan_hash=h,
-                     seed=seed, name=name,
-                     plan_json=meta.get(_META_PREFIX + b"json", b"").decode())
+    kind = meta.get(_META_PREFIX + "kind", DEFAULT_KIND)
+    if kind not in runner_names():
+        raise PlanError(f"{field}: {shown}: run kind {kind!r} unknown; run kinds are "
+                        f"{', '.join(runner_names())}")
+    cols = read_table(p, field, columns=["run_id"], allowed=("parquet",))
+    names = list(cols)
+    n = len(cols["run_id"])
+    if n > MAX_RUNS:
+        raise PlanError(f"{field}: {shown}: {n} rows: at most {MAX_RUNS}")
+    lists = {}
+    for k, v in cols.items():
+        a = np.asarray(v)
+        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            i = int(np.argmax(~np.isfinite(a)))
+            raise PlanError(f"{k}: row {i} = {a[i]}: plan values must be finite")
+        lists[k] = a.tolist()
+    ids = lists["run_id"]
+    if not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in ids):
+        raise PlanError(f"run_id: {field} {shown}: run ids must be whole numbers >= 0")
+    if len(set(ids)) != len(ids):
+        raise PlanError(f"run_id: {field} {shown}: run ids must be unique")
+    rows = [{k: lists[k][i] for k in names} for i in range(n)]
+    return PlanTable(rows=rows, columns=names, plan_hash=h, seed=seed, name=name,
+                     plan_json=meta.get(_META_PREFIX + "json", ""), kind=kind)
+
+
+def write_plan_table(table: PlanTable, path: str | os.PathLike[str]) -> Path:
+    """Check ``path`` (a .parquet file in a writable folder) and write ``table`` atomically."""
+    out = check_output_path(path, "out", suffixes=(".parquet",))
+    return table.to_parquet(out)
 
 
 def load_fraction_to_bmep(rows: Sequence[Mapping[str, Any]],
@@ -345,19 +488,31 @@ def load_plan(name_or_path: str | Path) -> PlanSpec:
     """A bundled plan by name (``"maf"``, ``"calibration"``) or a TOML file path."""
     s = str(name_or_path)
     if isinstance(name_or_path, Path) or s.endswith(".toml") or "/" in s or "\\" in s:
+        shown = one_line(repr(s), 200)
         path = Path(s)
-        if not path.is_file():
-            raise PlanError(f"plan: {s!r}: no such file")
-        text = path.read_text(encoding="utf-8")
+        try:
+            if path.is_dir():
+                raise PlanError(f"plan: {shown}: is a directory: a plan .toml file is needed")
+            if not path.is_file():
+                raise PlanError(f"plan: {shown}: no such file")
+            if path.stat().st_size > _MAX_PLAN_BYTES:
+                raise PlanError(f"plan: {shown}: larger than {_MAX_PLAN_BYTES} bytes: not a "
+                                "plan file")
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            raise PlanError(f"plan: {shown}: not a text (UTF-8) TOML file") from None
+        except OSError as exc:
+            raise PlanError(f"plan: {shown}: cannot be read ({one_line(exc, 120)})") from None
     elif s in BUNDLED_PLANS:
         text = (resources.files("enginecal.doe") / "plans" / f"{s}.toml").read_text("utf-8")
     else:
-        raise PlanError(f"plan: {s!r}: bundled plans are {', '.join(BUNDLED_PLANS)}, "
-                        "or give a path to a .toml file")
+        raise PlanError(f"plan: {one_line(repr(s), 200)}: bundled plans are "
+                        f"{', '.join(BUNDLED_PLANS)}, or give a path to a .toml file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise PlanError(f"plan: {s!r}: invalid TOML ({e})") from None
+        raise PlanError(f"plan: {one_line(repr(s), 200)}: invalid TOML ({one_line(e, 160)})"
+                        ) from None
     return parse_plan(data)
 
 
@@ -410,6 +565,8 @@ def _check_factor(name: str, f: Factor, method: str) -> None:
     if name == "run_id":
         raise ValueError(f"factors: {name!r}: 'run_id' is reserved")
     if f.kind == "categorical":
+        if f.digits is not None:
+            raise ValueError(f"{p}.digits: {f.digits!r}: only for a continuous factor")
         if not f.levels:
             raise ValueError(f"{p}.levels: {f.levels!r}: a categorical factor needs a non-empty "
                              "list of levels")
@@ -443,6 +600,8 @@ def _check_factor(name: str, f: Factor, method: str) -> None:
             if isinstance(v, bool | str) or not f.low <= v <= f.high:
                 raise ValueError(f"{p}.levels: {v!r}: levels must be numbers in "
                                  f"[{f.low!r}, {f.high!r}]")
+    if f.digits is not None and (f.kind != "continuous" or not 0 <= f.digits <= 12):
+        raise ValueError(f"{p}.digits: {f.digits!r}: 0 to 12, for a continuous factor")
     if method == "factorial" and f.kind == "continuous" and f.levels is None \
             and f.n_levels is None:
         raise ValueError(f"{p}: {name!r}: a factorial plan needs levels or n_levels for "

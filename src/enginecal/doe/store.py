@@ -32,13 +32,16 @@ import json
 import operator
 import os
 import sqlite3
-import tempfile
 from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-__all__ = ["STATUSES", "RunStore"]
+from enginecal.errors import bad, one_line
+from enginecal.io import atomic_path, check_output_path
+
+__all__ = ["STATUSES", "RunStore", "export_store", "read_status", "set_plan_size",
+           "verify_store"]
 
 STATUSES = ("finished", "failed")
 SCHEMA_VERSION = "1"
@@ -103,6 +106,77 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
+def _shown(p: Path) -> str:
+    return one_line(repr(str(p)), 200)
+
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_RUN_COLUMNS = {"run_id", "status", "inputs_json", "outputs_json", "reason", "wall_time_s",
+                "seed", "spec_hash", "code_version", "finished_at"}
+
+
+def verify_store(path: str | os.PathLike[str], *, allow_new: bool = False,
+                 field: str = "store") -> dict[str, str] | None:
+    """Check, read-only, that ``path`` is an enginecal run store; return its ``meta`` table.
+
+    Nothing is written: the file header is read, then the database is opened with
+    ``mode=ro`` and its tables and columns are compared with the store's schema. With
+    ``allow_new`` a missing or empty file is fine (returns None: a new store may be made
+    there).
+
+    Raises
+    ------
+    EnginecalError
+        One line: not found, a directory, not an SQLite file, a corrupt SQLite file, or an
+        SQLite file that is not a run store (someone else's database is never altered).
+    """
+    p = Path(path)
+    shown = _shown(p)
+    try:
+        if p.is_dir():
+            raise bad(field, shown, "is a directory: a store file (.sqlite) is needed")
+        if not p.exists():
+            if allow_new:
+                return None
+            raise bad(field, shown, "no such store file")
+        if p.stat().st_size == 0:
+            if allow_new:
+                return None
+            raise bad(field, shown, "empty file: not a run store")
+        with open(p, "rb") as fh:
+            head = fh.read(len(_SQLITE_MAGIC))
+    except OSError as exc:
+        raise bad(field, shown, f"cannot be read ({one_line(exc, 200)})") from None
+    if head != _SQLITE_MAGIC:
+        raise bad(field, shown, "not an SQLite file: give an enginecal run store (.sqlite) "
+                                "or a new file name")
+    try:
+        conn = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True,
+                               isolation_level=None, timeout=_BUSY_TIMEOUT_MS / 1000)
+    except sqlite3.Error as exc:
+        raise bad(field, shown, f"cannot be opened ({one_line(exc, 200)})") from None
+    try:
+        tables = {r[0] for r in conn.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not {"meta", "runs"} <= tables:
+            have = ", ".join(sorted(tables)[:8]) or "none"
+            raise bad(field, shown, f"an SQLite file but not an enginecal run store (tables: "
+                                    f"{have}); nothing was changed")
+        cols = {r[1] for r in conn.execute("PRAGMA table_info(runs)")}
+        meta = dict(conn.execute("SELECT key, value FROM meta"))
+        if not _RUN_COLUMNS <= cols or "schema_version" not in meta:
+            raise bad(field, shown, "an SQLite file but not an enginecal run store (other "
+                                    "columns); nothing was changed")
+        if meta["schema_version"] != SCHEMA_VERSION:
+            raise bad(field, shown, f"store schema {meta['schema_version']!r}: this enginecal "
+                                    f"reads schema {SCHEMA_VERSION}")
+        return meta
+    except sqlite3.DatabaseError as exc:
+        raise bad(field, shown, f"corrupt SQLite file ({one_line(exc, 200)})") from None
+    finally:
+        conn.close()
+
+
 class RunStore:
     """A campaign's results in one SQLite file. Open with :meth:`open` (writer) or
     :meth:`open_read` (read-only, safe while the writer runs); use as a context manager."""
@@ -133,12 +207,16 @@ class RunStore:
         plan_name: str,
         code_version: str,
         allow_mismatch: bool = False,
+        run_kind: str | None = None,
     ) -> RunStore:
         """Create the store at ``path`` or open an existing one for writing.
 
-        An existing store made for a different ``spec_hash`` or ``plan_hash`` is refused with a
-        ValueError unless ``allow_mismatch`` (then new rows carry this call's spec_hash and
-        code_version; ``meta`` keeps the original values).
+        An existing file is first checked read-only (:func:`verify_store`): a file that is not
+        SQLite, or SQLite that is not an enginecal run store, is refused before anything is
+        written to it. An existing store made for a different ``spec_hash`` or ``plan_hash``
+        (or another ``run_kind``) is refused with a ValueError unless ``allow_mismatch`` (then
+        new rows carry this call's spec_hash and code_version; ``meta`` keeps the original
+        values). ``run_kind`` (the plan's kind, e.g. ``"point"``) is recorded in ``meta``.
         """
         for name, val in (
             ("spec_hash", spec_hash),
@@ -149,7 +227,23 @@ class RunStore:
             if not isinstance(val, str) or not val:
                 raise ValueError(f"store: {name} must be a non-empty string, got {val!r}")
         p = Path(path)
-        conn = sqlite3.connect(p, isolation_level=None, timeout=_BUSY_TIMEOUT_MS / 1000)
+        existing = verify_store(p, allow_new=True)
+        if existing is not None:
+            if run_kind is not None and existing.get("run_kind", "point") != run_kind \
+                    and not allow_mismatch:
+                raise bad("store", _shown(p), f"holds {existing.get('run_kind', 'point')!r} "
+                          f"runs, not {run_kind!r}; use another store")
+            if (existing.get("spec_hash") != spec_hash or existing.get("plan_hash") != plan_hash) \
+                    and not allow_mismatch:
+                raise ValueError(
+                    f"store: {p}: made for engine spec {_short(existing.get('spec_hash', '?'))}"
+                    f" / plan {_short(existing.get('plan_hash', '?'))}, not {_short(spec_hash)}"
+                    f" / {_short(plan_hash)}; pass allow_mismatch to add rows anyway"
+                )
+        try:
+            conn = sqlite3.connect(p, isolation_level=None, timeout=_BUSY_TIMEOUT_MS / 1000)
+        except sqlite3.Error as e:
+            raise bad("store", _shown(p), f"cannot be opened ({e})") from None
         try:
             mode = conn.execute("PRAGMA journal_mode=WAL").fetchone()[0]
             if str(mode).lower() != "wal":
@@ -171,6 +265,7 @@ class RunStore:
                         ("plan_name", plan_name),
                         ("code_version", code_version),
                         ("created_at", _now()),
+                        *([("run_kind", run_kind)] if run_kind is not None else []),
                     ],
                 )
             conn.execute("COMMIT")
@@ -411,8 +506,9 @@ class RunStore:
         return result
 
     def export(self, path: str | os.PathLike[str], *, status: str | None = None) -> Path:
-        """Write :meth:`rows` to ``.parquet`` (pyarrow) or ``.csv`` (stdlib csv), atomically:
-        to a temporary file in the same folder, fsync'd, then renamed over ``path``.
+        """Write :meth:`rows` to ``.parquet`` (pyarrow) or ``.csv`` (stdlib csv), atomically
+        (:func:`enginecal.io.atomic_path`: a temporary file in the same folder, fsync'd, then
+        renamed over ``path``; on any failure ``path`` is left as it was).
 
         CSV cells: None → empty, lists/dicts → JSON, everything else ``str()`` (floats round-trip).
         """
@@ -422,21 +518,14 @@ class RunStore:
             raise ValueError(f"store: {dest}: export needs a .parquet or .csv path")
         rows = self.rows(status)
         columns = list(rows[0]) if rows else list(_BASE_COLUMNS)
-        fd, tmp_name = tempfile.mkstemp(
-            dir=dest.parent if str(dest.parent) else ".", prefix=f".{dest.name}.", suffix=".tmp"
-        )
-        tmp = Path(tmp_name)
-        try:
+        with atomic_path(dest, "out") as tmp:
             if suffix == ".csv":
-                with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+                with open(tmp, "w", newline="", encoding="utf-8") as fh:
                     w = csv.writer(fh)
                     w.writerow(columns)
                     for r in rows:
                         w.writerow([_csv_cell(r[c]) for c in columns])
-                    fh.flush()
-                    os.fsync(fh.fileno())
             else:
-                os.close(fd)
                 import pyarrow as pa
                 import pyarrow.parquet as pq
 
@@ -446,15 +535,6 @@ class RunStore:
                     else pa.table({c: pa.array([], pa.null()) for c in columns})
                 )
                 pq.write_table(table, tmp)
-                with open(tmp, "rb") as fh:
-                    os.fsync(fh.fileno())
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; exports are ordinary files
-            os.replace(tmp, dest)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
         return dest
 
 
@@ -477,19 +557,22 @@ def set_plan_size(store: RunStore, plan_size: int) -> None:
 def read_status(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Status of a store on disk (read-only): finished, failed, pending, failure_reasons."""
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"store: {str(p)!r}: no such store file")
+    meta = verify_store(p)
     with RunStore.open_read(p) as store:
-        size = store.meta.get("plan_size")
+        size = meta.get("plan_size")
         out = store.status(plan_size=int(size) if size is not None else None)
-        out["plan_name"] = store.meta.get("plan_name")
+        out["plan_name"] = meta.get("plan_name")
+        out["run_kind"] = meta.get("run_kind", "point")
         return out
 
 
 def export_store(path: str | os.PathLike[str], out: str | os.PathLike[str]) -> Path:
-    """Export a store on disk to ``out`` (.parquet or .csv), atomically."""
+    """Export a store on disk to ``out`` (.parquet or .csv), atomically.
+
+    The store is checked read-only first; ``out`` must not be the store itself, a folder, or
+    in a folder that cannot be written (one-line errors, nothing written)."""
     p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"store: {str(p)!r}: no such store file")
+    verify_store(p)
+    dest = check_output_path(out, "out", inputs=[p], suffixes=(".parquet", ".csv"))
     with RunStore.open_read(p) as store:
-        return store.export(out)
+        return store.export(dest)
