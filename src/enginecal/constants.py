@@ -14,6 +14,7 @@ from __future__ import annotations
 __all__ = [
     "GAS_CONSTANT_J_PER_MOL_K",
     "J_PER_KWH",
+    "J_PER_MJ",
     "M3_PER_CC",
     "M3_PER_L",
     "M_AIR_KG_PER_MOL",
@@ -71,3 +72,5 @@ S_PER_H = 3600.0
 """[s/h]"""
 J_PER_KWH = 3.6e6
 """[J/kWh]"""
+J_PER_MJ = 1e6
+"""[J/MJ]"""
