@@ -1,7 +1,7 @@
 """Cylinder-pressure analysis: IMEP, PMEP, apparent heat release, MFB, pegging, COV.
 
-Pure numpy functions (physics.md §8.2 and §11; SYSTEM.md §4 and §6.2). SI inside (Pa, m³, J),
-crank angle θ in degrees with θ = 0 at firing TDC; public output keys carry their unit.
+Pure numpy functions (docs/physics.md §8.2 and §11; docs/design.md §4 and §6.2). SI inside
+(Pa, m³, J), crank angle θ in degrees with θ = 0 at firing TDC; public output keys carry their unit.
 
 Conventions used here (stated because the literature varies):
 
@@ -15,6 +15,9 @@ Conventions used here (stated because the literature varies):
   PMEP = IMEP gross − IMEP net (> 0 means pumping loss).
 * Combustion window: from ``spark_deg`` (crank angle ATDC, negative before TDC) when given,
   else from −40 deg, to +100 deg (an EVO-ish end).
+* Pegging (``peg``): ``"map"`` sets the mean pressure over −185…−175 deg (BDC of intake) to
+  ``map_pa``; ``"polytropic"`` fits p = C V^−n − Δ over −100…−60 deg with n =
+  ``peg_polytropic_n`` (default: ``polytropic_n``) and adds Δ.
 * Rassweiler–Withrow MFB: Δp_c,i = p_{i+1} − p_i (V_i/V_{i+1})^k with k = ``polytropic_n``,
   scaled by V_i/V_TDC, cumulated from the window start and normalised by its maximum in the
   window.
@@ -25,6 +28,15 @@ Conventions used here (stated because the literature varies):
 * burn_0_10_deg: MFB10 − spark when ``spark_deg`` is given, else MFB10 − MFB1 (RW).
   burn_10_90_deg: MFB90 − MFB10 (RW).
 * (dp/dθ)max: maximum of the central-difference dp/dθ over the combustion window.
+* Motored cycles: the pressure ratio PR(θ) = p(θ) / p(−θ) (expansion over the mirrored
+  compression sample, after pegging) is evaluated for θ in 5…90 deg; its maximum is
+  ``pressure_ratio_max``. A cycle with PR_max < ``motored_pressure_ratio`` (1.1) has no
+  combustion (``combustion = "motored"``): its MFB angles and burn durations are NaN, since a
+  normalised heat release of a cycle without combustion would give meaningless angles.
+  ``combustion`` is ``"unknown"`` when the trace does not cover −90…90 deg.
+* Incomplete cycles (``analyze_cycles``): a cycle with fewer samples than the median cycle of the
+  data set (e.g. the last one cut short by the end of the recording) is dropped from the
+  statistics and counted (``incomplete_cycles``, ``dropped_cycles``).
 * COV of IMEP (``analyze_cycles``): sample std (ddof=1) / mean · 100 of IMEP net when every
   cycle has it, otherwise of IMEP gross (``cov_imep_basis`` says which); LNV = min/mean of the
   same IMEP.
@@ -33,15 +45,19 @@ Conventions used here (stated because the literature varies):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from enginecal.analysis.io import read_pressure_table  # noqa: F401 (public alias here)
+from enginecal.errors import bad
 from enginecal.physics.kinematics import cylinder_volume_array_m3
 
 WINDOW_START_DEFAULT_DEG = -40.0
 WINDOW_END_DEG = 100.0
 MFB_LEVELS = (1, 5, 10, 50, 90)
+MOTORED_PRESSURE_RATIO = 1.1
+"""Below this maximum of p(θ)/p(−θ) over 5…90 deg a cycle counts as motored (no combustion)."""
+PRESSURE_RATIO_WINDOW_DEG = (5.0, 90.0)
 _TOL_DEG = 1e-6
 
 
@@ -98,7 +114,7 @@ class CylinderGeometry:
         return v
 
     def dvdtheta_m3_per_deg(self, theta_deg) -> np.ndarray:
-        """Analytic dV/dθ [m³/deg] (physics.md §1.1, per degree)."""
+        """Analytic dV/dθ [m³/deg] (docs/physics.md §1.1, per degree)."""
         t = np.radians(np.asarray(theta_deg, dtype=float))
         a = 0.5 * self.stroke_m
         area = 0.25 * np.pi * self.bore_m**2
@@ -110,27 +126,23 @@ class CylinderGeometry:
 _VOLUME_CACHE: dict = {}
 
 
-def _bad(field: str, value, allowed: str) -> ValueError:
-    return ValueError(f"{field}: {value}: {allowed}")
-
-
 def _prepare(theta_deg, p_pa, tdc_offset_deg: float):
     """Validate, shift by the TDC offset, wrap into [−360, 360), sort; return θ, p, step, full."""
     theta = np.asarray(theta_deg, dtype=float).ravel()
     p = np.asarray(p_pa, dtype=float).ravel()
     if theta.size != p.size:
-        raise _bad("crank_deg", f"{theta.size} samples", f"same length as pressure ({p.size})")
+        raise bad("crank_deg", f"{theta.size} samples", f"same length as pressure ({p.size})")
     if theta.size < 3:
-        raise _bad("crank_deg", f"{theta.size} samples", "at least 3 samples per cycle")
+        raise bad("crank_deg", f"{theta.size} samples", "at least 3 samples per cycle")
     if not np.all(np.isfinite(theta)):
-        raise _bad("crank_deg", "non-finite value", "finite crank angles only")
+        raise bad("crank_deg", "non-finite value", "finite crank angles only")
     if not np.all(np.isfinite(p)):
-        raise _bad("pressure_pa", "non-finite value", "finite pressures only")
+        raise bad("pressure_pa", "non-finite value", "finite pressures only")
     if not np.isfinite(tdc_offset_deg):
-        raise _bad("tdc_offset_deg", tdc_offset_deg, "a finite angle in deg")
+        raise bad("tdc_offset_deg", tdc_offset_deg, "a finite angle in deg")
     lo, hi = theta.min(), theta.max()
     if lo < -360.0 - _TOL_DEG or hi > 720.0 + _TOL_DEG:
-        raise _bad("crank_deg", f"range {lo:g}..{hi:g}", "within 0..720 or -360..360 deg")
+        raise bad("crank_deg", f"range {lo:g}..{hi:g}", "within 0..720 or -360..360 deg")
     th = theta - float(tdc_offset_deg)
     th = np.mod(th + 360.0, 720.0) - 360.0
     th[th >= 360.0 - 1e-9] -= 720.0  # guard against round-off at the wrap point
@@ -141,7 +153,7 @@ def _prepare(theta_deg, p_pa, tdc_offset_deg: float):
     d = np.diff(th)
     step = float(np.median(d))
     if step > 1.0 + 1e-6 or not np.allclose(d, step, rtol=0.0, atol=max(1e-6, 1e-4 * step)):
-        raise _bad("crank_deg", f"step {step:g} deg", "a uniform grid with step <= 1 deg")
+        raise bad("crank_deg", f"step {step:g} deg", "a uniform grid with step <= 1 deg")
     full = th.size * step >= 720.0 - 1e-3 * step
     return th, p, step, bool(full)
 
@@ -165,28 +177,47 @@ def _closed_pdv_j(theta, p, geometry: CylinderGeometry) -> float:
     return float(np.sum(0.5 * (ps[1:] + ps[:-1]) * np.diff(v)))
 
 
+def pressure_ratio_max(theta, p) -> float:
+    """max of p(θ)/p(−θ) over θ in 5…90 deg [-] (NaN when −90…90 is not covered or p ≤ 0).
+
+    ``theta`` [deg] sorted, θ = 0 at firing TDC; ``p`` [Pa] pegged. About 1 (slightly less,
+    heat loss) for a motored cycle, well above for a fired one.
+    """
+    lo, hi = PRESSURE_RATIO_WINDOW_DEG
+    if theta.size < 3 or theta[0] > -hi + _TOL_DEG or theta[-1] < hi - _TOL_DEG:
+        return float("nan")
+    sel = (theta >= lo - _TOL_DEG) & (theta <= hi + _TOL_DEG)
+    if not np.any(sel):
+        return float("nan")
+    pe = p[sel]
+    pc = np.interp(-theta[sel], theta, p)
+    if np.any(pc <= 0.0):
+        return float("nan")
+    return float(np.max(pe / pc))
+
+
 def _peg_offset_pa(theta, p, geometry, peg, map_pa, polytropic_n) -> float:
     """Pressure offset [Pa] to add to the trace for the chosen pegging method."""
     if peg is None:
         return 0.0
     if peg == "map":
         if map_pa is None or not np.isfinite(map_pa) or map_pa <= 0.0:
-            raise _bad("map_pa", map_pa, "a positive pressure in Pa when peg='map'")
+            raise bad("map_pa", map_pa, "a positive pressure in Pa when peg='map'")
         sel = np.abs(theta + 180.0) <= 5.0 + _TOL_DEG
         if not np.any(sel):
-            raise _bad("crank_deg", "no samples within -185..-175", "needed for peg='map'")
+            raise bad("crank_deg", "no samples within -185..-175", "needed for peg='map'")
         return float(map_pa - np.mean(p[sel]))
     if peg == "polytropic":
         sel = (theta >= -100.0 - _TOL_DEG) & (theta <= -60.0 + _TOL_DEG)
         if np.count_nonzero(sel) < 3:
-            raise _bad("crank_deg", "fewer than 3 samples in -100..-60", "needed for polytropic")
+            raise bad("crank_deg", "fewer than 3 samples in -100..-60", "needed for polytropic")
         # p_meas = C V^-n − Δ: least squares line in x = V^-n; offset to add = Δ = −intercept.
         x = geometry.volume_m3(theta[sel]) ** (-polytropic_n)
         y = p[sel]
         xm, ym = x.mean(), y.mean()
         slope = np.sum((x - xm) * (y - ym)) / np.sum((x - xm) ** 2)
         return float(-(ym - slope * xm))
-    raise _bad("peg", repr(peg), "None, 'map' or 'polytropic'")
+    raise bad("peg", repr(peg), "None, 'map' or 'polytropic'")
 
 
 def _crossing_deg(theta, f, level: float, i0: int, i1: int) -> float:
@@ -214,6 +245,8 @@ def analyze_cycle(
     map_pa: float | None = None,
     polytropic_n: float = 1.32,
     spark_deg: float | None = None,
+    peg_polytropic_n: float | None = None,
+    motored_pressure_ratio: float | None = MOTORED_PRESSURE_RATIO,
 ) -> dict:
     """Analyse ONE cycle of cylinder pressure p [Pa] on a uniform crank-angle grid θ [deg].
 
@@ -221,16 +254,24 @@ def analyze_cycle(
     ``mfb{1,5,10,50,90}_deg`` (Rassweiler–Withrow), ``mfb{...}_hr_deg`` (heat release),
     ``burn_0_10_deg``, ``burn_10_90_deg``, ``burn_10_90_hr_deg``, ``peak_pressure_bar``,
     ``peak_pressure_deg``, ``dpdtheta_max_bar_per_deg``, ``peg_offset_kpa`` (added to the trace),
-    ``heat_release_total_j``) and the window arrays ``window_theta_deg``,
+    ``heat_release_total_j``, ``pressure_ratio_max``, ``combustion`` — ``"fired"``,
+    ``"motored"`` or ``"unknown"``, ``samples``) and the window arrays ``window_theta_deg``,
     ``heat_release_rate_j_per_deg``, ``heat_release_cum_j``, ``mfb_rw``, ``mfb_hr``.
-    Conventions: see the module docstring.
+
+    ``gamma`` is the ratio of specific heats of the heat release, ``polytropic_n`` the
+    Rassweiler–Withrow index and ``peg_polytropic_n`` the index of the polytropic pegging
+    (default: ``polytropic_n``). ``motored_pressure_ratio`` (None: no check) is the
+    threshold of the motored-cycle test. Conventions: see the module docstring.
     """
     if not (gamma > 1.0):
-        raise _bad("gamma", gamma, "a ratio of specific heats > 1")
+        raise bad("gamma", gamma, "a ratio of specific heats > 1")
     if not (polytropic_n > 1.0):
-        raise _bad("polytropic_n", polytropic_n, "a polytropic index > 1")
+        raise bad("polytropic_n", polytropic_n, "a polytropic index > 1")
+    peg_n = polytropic_n if peg_polytropic_n is None else peg_polytropic_n
+    if not (peg_n > 1.0):
+        raise bad("peg_polytropic_n", peg_n, "a polytropic index > 1")
     theta, p, step, full = _prepare(theta_deg, p_pa, tdc_offset_deg)
-    offset = _peg_offset_pa(theta, p, geometry, peg, map_pa, polytropic_n)
+    offset = _peg_offset_pa(theta, p, geometry, peg, map_pa, peg_n)
     p = p + offset
 
     vd = geometry.displacement_m3
@@ -245,10 +286,19 @@ def analyze_cycle(
     ipk = int(np.argmax(p))
     out["peak_pressure_bar"] = float(p[ipk] / 1e5)
     out["peak_pressure_deg"] = float(theta[ipk])
+    out["samples"] = int(theta.size)
+    pr = pressure_ratio_max(theta, p)
+    out["pressure_ratio_max"] = pr
+    if not np.isfinite(pr):
+        out["combustion"] = "unknown"
+    elif motored_pressure_ratio is not None and pr < motored_pressure_ratio:
+        out["combustion"] = "motored"
+    else:
+        out["combustion"] = "fired"
 
     # Combustion window.
     if spark_deg is not None and not (-180.0 <= spark_deg < WINDOW_END_DEG):
-        raise _bad("spark_deg", spark_deg, "a crank angle ATDC in -180..100 deg")
+        raise bad("spark_deg", spark_deg, "a crank angle ATDC in -180..100 deg")
     w_lo = float(spark_deg) if spark_deg is not None else WINDOW_START_DEFAULT_DEG
     sel = (theta >= w_lo - _TOL_DEG) & (theta <= WINDOW_END_DEG + _TOL_DEG)
     nan = float("nan")
@@ -313,6 +363,11 @@ def analyze_cycle(
     out["heat_release_cum_j"] = q
     out["mfb_rw"] = mfb_rw
     out["mfb_hr"] = mfb_hr
+    if out["combustion"] == "motored":  # no combustion: MFB angles would be meaningless
+        for lv in MFB_LEVELS:
+            out[f"mfb{lv}_deg"] = nan
+            out[f"mfb{lv}_hr_deg"] = nan
+        out.update(burn_0_10_deg=nan, burn_10_90_deg=nan, burn_10_90_hr_deg=nan)
     return out
 
 
@@ -326,7 +381,8 @@ def _mean(x: np.ndarray) -> float:
     return float(np.mean(x)) if x.size else float("nan")
 
 
-def analyze_cycles(cycle, crank_deg, pressure_pa, geometry: CylinderGeometry, **kw):
+def analyze_cycles(cycle, crank_deg, pressure_pa, geometry: CylinderGeometry, *,
+                   drop_incomplete: bool = True, **kw):
     """Analyse long-form data (columns cycle, crank_deg, pressure_pa); kw go to analyze_cycle.
 
     Returns (per_cycle, summary): per_cycle is a list of ``analyze_cycle`` dicts (with a
@@ -334,22 +390,29 @@ def analyze_cycles(cycle, crank_deg, pressure_pa, geometry: CylinderGeometry, **
     ``imep_gross_mean_kpa``, ``imep_mean_kpa`` and ``cov_imep_pct`` / ``lnv_imep`` of the basis
     named in ``cov_imep_basis`` (net when all cycles have it, else gross; sample std, ddof=1),
     ``pmep_mean_kpa``, ``mfb{10,50,90}_mean_deg`` / ``_std_deg``, ``burn_10_90_mean_deg`` /
-    ``_std_deg``, ``peak_pressure_mean_bar`` / ``_std_bar`` and ``peak_pressure_std_deg``.
+    ``_std_deg``, ``peak_pressure_mean_bar`` / ``_std_bar``, ``peak_pressure_std_deg``,
+    ``motored_cycles`` (cycles without combustion), ``incomplete_cycles`` and
+    ``dropped_cycles`` (with ``drop_incomplete``, cycles with fewer samples than the median
+    cycle are left out of ``per_cycle`` and of every statistic; their numbers are listed).
     """
     cyc = np.asarray(cycle).ravel()
     th = np.asarray(crank_deg, dtype=float).ravel()
     p = np.asarray(pressure_pa, dtype=float).ravel()
     if not (cyc.size == th.size == p.size):
-        raise _bad("cycle", f"{cyc.size}/{th.size}/{p.size} rows", "equal-length columns")
+        raise bad("cycle", f"{cyc.size}/{th.size}/{p.size} rows", "equal-length columns")
     if cyc.size == 0:
-        raise _bad("cycle", "no rows", "at least one cycle")
+        raise bad("cycle", "no rows", "at least one cycle")
     # one stable sort splits the rows into cycles (masks per cycle would be quadratic)
     order = np.argsort(cyc, kind="stable")
     ids, first, counts = np.unique(cyc, return_index=True, return_counts=True)
     starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-    per_cycle = []
+    typical = float(np.median(counts))
+    per_cycle, dropped = [], []
     for g in np.argsort(first):  # cycles in order of first appearance
         cid = ids[g]
+        if drop_incomplete and counts[g] < typical:
+            dropped.append(cid.item() if hasattr(cid, "item") else cid)
+            continue
         rows = order[starts[g]: starts[g] + counts[g]]
         r = analyze_cycle(th[rows], p[rows], geometry, **kw)
         r["cycle"] = cid.item() if hasattr(cid, "item") else cid
@@ -380,55 +443,7 @@ def analyze_cycles(cycle, crank_deg, pressure_pa, geometry: CylinderGeometry, **
     x = col("peak_pressure_bar")
     s["peak_pressure_mean_bar"], s["peak_pressure_std_bar"] = _mean(x), _std(x)
     s["peak_pressure_std_deg"] = _std(col("peak_pressure_deg"))
+    s["motored_cycles"] = sum(1 for r in per_cycle if r["combustion"] == "motored")
+    s["incomplete_cycles"] = len(dropped)
+    s["dropped_cycles"] = dropped
     return per_cycle, s
-
-
-def read_pressure_table(path) -> dict:
-    """Read a long-form CSV or Parquet table → {"cycle", "crank_deg", "pressure_pa"} arrays.
-
-    Required columns: ``cycle``, ``crank_deg`` and ``pressure_kpa`` or ``pressure_bar``
-    (converted to Pa; ``pressure_kpa`` wins if both exist). Bad input raises a one-line
-    ValueError ``<field>: <value>: <what is allowed>``. The result can be passed on as
-    ``analyze_cycles(**table, geometry=geo)``.
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".csv":
-        import pyarrow.csv as pacsv
-
-        table = pacsv.read_csv(path)
-    elif suffix in (".parquet", ".pq"):
-        import pyarrow.parquet as pq
-
-        table = pq.read_table(path)
-    else:
-        raise _bad("path", path.name, "a .csv or .parquet file")
-    names = table.column_names
-    allowed = "columns cycle, crank_deg and pressure_kpa or pressure_bar are required"
-    for need in ("cycle", "crank_deg"):
-        if need not in names:
-            raise _bad(need, "missing column", allowed)
-    if "pressure_kpa" in names:
-        pcol, scale = "pressure_kpa", 1e3
-    elif "pressure_bar" in names:
-        pcol, scale = "pressure_bar", 1e5
-    else:
-        raise _bad("pressure_kpa", "missing column (nor pressure_bar)", allowed)
-    out = {}
-    for name in ("cycle", "crank_deg", pcol):
-        try:
-            arr = table.column(name).to_numpy(zero_copy_only=False).astype(float)
-        except (TypeError, ValueError) as exc:
-            raise _bad(name, "non-numeric value", "numbers only") from exc
-        bad = ~np.isfinite(arr)
-        if np.any(bad):
-            raise _bad(name, arr[np.argmax(bad)], "finite numbers only")
-        out[name] = arr
-    cyc = out["cycle"]
-    if np.any(cyc != np.round(cyc)):
-        raise _bad("cycle", cyc[np.argmax(cyc != np.round(cyc))], "integer cycle numbers")
-    return {
-        "cycle": cyc.astype(np.int64),
-        "crank_deg": out["crank_deg"],
-        "pressure_pa": out[pcol] * scale,
-    }
