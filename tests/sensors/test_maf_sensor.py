@@ -32,6 +32,12 @@ def sensor():
     return MafSensor.load(BUNDLED_SENSOR)
 
 
+def point(rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA, t_amb_k=298.15):
+    """The inputs of ``MafSensor.predict`` as a mapping (scalars broadcast to the arrays)."""
+    return {"rpm": rpm, "icl_atdc": icl_atdc, "ecl_btdc": ecl_btdc, "map_kpa": map_kpa,
+            "cmv": cmv, "p_amb_kpa": p_amb_kpa, "t_amb_k": t_amb_k}
+
+
 def _subsets(runs):
     t, _ = runs
     t = {k: np.asarray(v)[np.asarray(t["imep_net_kpa"], float) > 0] for k, v in t.items()}
@@ -64,7 +70,7 @@ def test_held_out_runs_within_5_percent(runs, sensor):
     for sub, key in ((ref, "reference_holdout_index"), (amb, "ambient_holdout_index")):
         idx = np.asarray(sensor.report[key])
         hold = {k: v[idx] for k, v in sub.items()}
-        m = error_metrics(hold["air_flow_kg_per_h"], sensor.predict_table(hold))
+        m = error_metrics(hold["air_flow_kg_per_h"], sensor.predict(hold))
         print(f"{key}: {m}")
         assert m["n"] >= 30 and m["within"] >= 0.95
 
@@ -73,13 +79,13 @@ def test_blocked_cmv_restricts_air_flow_only_at_high_speed(sensor, runs):
     """§3.6 / Fig. 3-12: little change below 3000 rpm, a cut at high speed and load."""
     low = np.linspace(1000, 2800, 10)
     for map_kpa in (50.0, 80.0):
-        u = sensor.predict(low, 115.0, 111.0, map_kpa, "unblocked")
-        b = sensor.predict(low, 115.0, 111.0, map_kpa, "blocked")
+        u = sensor.predict(point(low, 115.0, 111.0, map_kpa, "unblocked"))
+        b = sensor.predict(point(low, 115.0, 111.0, map_kpa, "blocked"))
         # within the sensor's own ±5 % band on average, never more than 8 %
         assert np.mean(np.abs(b / u - 1.0)) < 0.04 and np.max(np.abs(b / u - 1.0)) < 0.08
     hi = np.array([5500.0, 6000.0])
-    cut = 1.0 - sensor.predict(hi, 115.0, 111.0, 95.0, "blocked") / sensor.predict(
-        hi, 115.0, 111.0, 95.0, "unblocked")
+    cut = 1.0 - sensor.predict(point(hi, 115.0, 111.0, 95.0, "blocked")) / sensor.predict(
+        point(hi, 115.0, 111.0, 95.0, "unblocked"))
     assert np.all(cut > 0.15)  # dissertation: up to 23 % at 6000 rpm, MAP 0.9 atm
     # the simulated runs say the same: blocked WOT air flow well below unblocked at 6000 rpm
     ref, _ = _subsets(runs)
@@ -93,7 +99,7 @@ def test_compensation_corrects_ambient_pressure_0p7_to_1p3_atm(runs, sensor):
     _, amb = _subsets(runs)
     idx = np.asarray(sensor.report["ambient_holdout_index"])
     hold = {k: v[idx] for k, v in amb.items()}
-    pred = sensor.predict_table(hold)
+    pred = sensor.predict(hold)
     raw = sensor.reference_flow(hold["rpm"], hold["icl_atdc"], hold["ecl_btdc"],
                                 hold["map_kpa"], hold["cmv"])
     y = hold["air_flow_kg_per_h"]
@@ -112,8 +118,8 @@ def test_ambient_pressure_changes_air_flow_as_expected(sensor):
     atm, SYSTEM.md §7)."""
     for p_atm in (0.8, 1.2):
         p = p_atm * P_REF_KPA
-        ratio = sensor.predict(3000.0, 115.0, 111.0, 0.7 * p, "unblocked", p) / sensor.predict(
-            3000.0, 115.0, 111.0, 0.7 * P_REF_KPA, "unblocked")
+        ratio = sensor.predict(point(3000.0, 115.0, 111.0, 0.7 * p, "unblocked", p)) / (
+            sensor.predict(point(3000.0, 115.0, 111.0, 0.7 * P_REF_KPA, "unblocked")))
         assert ratio[0] == pytest.approx(p_atm, rel=0.06)
 
 
@@ -141,8 +147,8 @@ def test_temperature_correction_matches_the_engine_it_was_measured_on(sensor):
         sim = (r["air_flow_kg_per_h"] / r["map_kpa"]) / (ref["air_flow_kg_per_h"]
                                                           / ref["map_kpa"])
         assert sim == pytest.approx((298.15 / r["t_amb_k"]) ** n, rel=0.015)
-    base = sensor.predict(2500.0, 115.0, 111.0, 60.0, "unblocked")[0]
-    hot = sensor.predict(2500.0, 115.0, 111.0, 60.0, "unblocked", t_amb_k=328.15)[0]
+    base = sensor.predict(point(2500.0, 115.0, 111.0, 60.0, "unblocked"))[0]
+    hot = sensor.predict(point(2500.0, 115.0, 111.0, 60.0, "unblocked", t_amb_k=328.15))[0]
     assert hot == pytest.approx(base * (298.15 / 328.15) ** n, rel=1e-12)
 
 

@@ -30,6 +30,12 @@ def synthetic_runs(n_ref=800, n_amb=400, seed=0):
             "p_amb_kpa": pamb, "air_flow_kg_per_h": air}
 
 
+def point(rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA, t_amb_k=T_REF_K):
+    """The inputs of ``MafSensor.predict`` as a mapping (scalars broadcast to the arrays)."""
+    return {"rpm": rpm, "icl_atdc": icl_atdc, "ecl_btdc": ecl_btdc, "map_kpa": map_kpa,
+            "cmv": cmv, "p_amb_kpa": p_amb_kpa, "t_amb_k": t_amb_k}
+
+
 @pytest.fixture(scope="module")
 def sensor():
     return build_maf_sensor(synthetic_runs(), displacement_m3=2.4e-3, start=4, max_hidden=10,
@@ -51,13 +57,13 @@ def test_components_compose_as_documented(sensor):
 
 def test_temperature_correction_is_the_ideal_gas_scaling(sensor):
     args = (2500.0, 110.0, 115.0, 70.0, "blocked")
-    base = sensor.predict(*args)[0]
+    base = sensor.predict(point(*args))[0]
     for t in (250.0, 298.15, 330.0):
-        assert sensor.predict(*args, t_amb_k=t)[0] == pytest.approx(base * T_REF_K / t,
-                                                                     rel=1e-12)
-    sensor2 = MafSensor(sensor.reference, sensor.compensation, sensor.displacement_m3,
-                        temperature_exponent=0.5)
-    assert sensor2.predict(*args, t_amb_k=330.0)[0] == pytest.approx(
+        assert sensor.predict(point(*args, t_amb_k=t))[0] == pytest.approx(
+            base * T_REF_K / t, rel=1e-12)
+    sensor2 = MafSensor.from_networks(sensor.reference, sensor.compensation,
+                                      sensor.displacement_m3, temperature_exponent=0.5)
+    assert sensor2.predict(point(*args, t_amb_k=330.0))[0] == pytest.approx(
         base * (T_REF_K / 330.0) ** 0.5, rel=1e-12)
 
 
@@ -75,7 +81,7 @@ def test_save_load_identical(sensor, tmp_path):
     rng = np.random.default_rng(1)
     q = (rng.uniform(800, 6000, 50), 115.0, 111.0, rng.uniform(30, 95, 50), "unblocked",
          rng.uniform(75, 125, 50), 300.0)
-    np.testing.assert_array_equal(s2.predict(*q), sensor.predict(*q))
+    np.testing.assert_array_equal(s2.predict(point(*q)), sensor.predict(point(*q)))
     with pytest.raises(ValueError, match="not an enginecal MAF sensor file"):
         (tmp_path / "x.json").write_text('{"format": "x"}')
         MafSensor.load(tmp_path / "x.json")

@@ -7,27 +7,35 @@ inputs and the burn duration; the speed enters as ln(rpm). Runs without a 90 % b
 before EVO (misfires at late spark and low load) and motored runs are left out and counted.
 It feeds the COV_IMEP estimator of chapter 4
 (:class:`enginecal.sensors.stability.CovEstimator`) when only speed, cams, MAP and spark are
-known: ``burn_sensor.predict(inputs)`` takes a dict of columns (``rpm``, ``icl_atdc``,
-``ecl_btdc``, ``map_kpa``, ``spark_btdc``, ``cmv``) and returns the burn duration per row.
+known: ``burn_sensor.predict(inputs)`` takes a table or a mapping of one point (``rpm``,
+``icl_atdc``, ``ecl_btdc``, ``map_kpa``, ``spark_btdc``, ``cmv``) and returns the burn duration
+per row. :class:`BurnDurationSensor` is an :class:`enginecal.estimator.Estimator`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from enginecal.errors import bad
+from enginecal.estimator import Estimator, as_columns
+from enginecal.io import json_safe, read_json
 from enginecal.surrogate import (
     ErrorCriterion,
     MLPSurrogate,
     error_metrics,
-    model_from_dict,
     split_indices,
     structure_search,
 )
-from enginecal.surrogate.store import model_to_dict, read_json_file, write_json_file
+from enginecal.surrogate.composite import (
+    ln_rpm,
+    nested_network,
+    params_from_json,
+    params_to_json,
+)
 
 __all__ = ["BURN_INPUTS", "BurnDurationSensor", "build_burn_sensor"]
 
@@ -36,42 +44,194 @@ FEATURES = ("ln_rpm", "icl_atdc", "ecl_btdc", "map_kpa", "spark_btdc", "cmv")
 OUTPUT = "burn_10_90_deg"
 
 
-def _features(inputs) -> dict:
-    """Network features: the speed as ln(rpm) (stretches the low speeds, as the MAF sensor)."""
+def _features(inputs, strict: bool = True) -> dict:
+    """Network features: the speed as ln(rpm) (stretches the low speeds, as the MAF sensor).
+
+    ``strict``: a non-finite or non-positive speed is a one-line error (else ln(rpm) is NaN
+    and the domain test rejects the row)."""
+    missing = [k for k in BURN_INPUTS if k not in inputs]
+    if missing:
+        raise bad(missing[0], "missing column",
+                  f"the burn-duration sensor needs {', '.join(BURN_INPUTS)}")
     f = {k: np.atleast_1d(np.asarray(inputs[k])) for k in BURN_INPUTS}
-    f["ln_rpm"] = np.log(f.pop("rpm").astype(float))
+    rpm = f.pop("rpm")
+    if strict:
+        try:
+            rpm = rpm.astype(float)
+        except (TypeError, ValueError):
+            raise bad("rpm", "text", "a number is needed") from None
+        badrow = ~(np.isfinite(rpm) & (rpm > 0.0))
+        if badrow.any():
+            i = int(np.argmax(badrow))
+            raise bad("rpm", f"row {i} = {rpm[i]!r}", "a finite speed > 0 is needed")
+        f["ln_rpm"] = np.log(rpm)
+    else:
+        try:
+            f["ln_rpm"] = ln_rpm(rpm.astype(float))
+        except (TypeError, ValueError):
+            f["ln_rpm"] = np.full(rpm.shape, np.nan)
     return f
-_FORMAT = "enginecal.sensor.burn"
 
 
-@dataclass
-class BurnDurationSensor:
-    """The burn-duration network and the report of how it was found."""
+class BurnDurationSensor(Estimator):
+    """The burn-duration network and the report of how it was found.
 
-    model: MLPSurrogate
-    report: dict = field(default_factory=dict)
+    ``BurnDurationSensor(**settings).fit(runs)`` runs the structure search on campaign runs
+    (columns rpm, icl_atdc, ecl_btdc, map_kpa, spark_btdc, cmv, burn_10_90_deg;
+    imep_net_kpa if present); ``holdout_fraction`` (stratified by CMV) is kept out of the
+    search and reported as the validation in ``report['holdout']``.
 
-    def predict(self, inputs) -> np.ndarray:
-        """10–90 % burn duration [deg CA] for a table of the six inputs (rpm [rev/min], cams
-        [deg], MAP [kPa], spark [deg BTDC], cmv)."""
-        return self.model.predict(_features(inputs))
+    Parameters
+    ----------
+    seed, holdout_fraction, criterion, start, max_hidden, n_restarts, max_epochs, gamma :
+        Structure search (Fig. 3-6): seed of split and weights, held-out share, acceptance
+        criterion (default ±5 % for 95 % of the test runs), first and largest hidden size,
+        trainings per structure, LM epochs, msereg γ.
 
-    def in_domain(self, inputs) -> np.ndarray:
-        return self.model.in_domain(_features(inputs))
+    Learned attributes
+    ------------------
+    ``model_`` (:class:`MLPSurrogate` on ln rpm, ICL, ECL, MAP, spark, CMV) and ``report_``;
+    ``model`` and ``report`` read them.
+    """
 
-    def to_dict(self) -> dict:
-        return {"format": _FORMAT, "version": 1, "model": model_to_dict(self.model),
-                "report": self.report}
+    _format = "enginecal.sensor.burn"
+    _version = 2
+    _fitted_attr = "model_"
 
-    def save(self, path: str | Path) -> Path:
-        """Write the sensor as one JSON file (atomically)."""
-        return write_json_file(path, self.to_dict())
+    def __init__(self, *, seed: int = 0, holdout_fraction: float = 0.1,
+                 criterion: ErrorCriterion | None = None, start: int = 4, max_hidden: int = 30,
+                 n_restarts: int = 5, max_epochs: int = 300, gamma: float = 1.0):
+        self.seed = seed
+        self.holdout_fraction = holdout_fraction
+        self.criterion = criterion
+        self.start = start
+        self.max_hidden = max_hidden
+        self.n_restarts = n_restarts
+        self.max_epochs = max_epochs
+        self.gamma = gamma
 
     @classmethod
-    def load(cls, path: str | Path) -> BurnDurationSensor:
-        d = read_json_file(path, "sensor", _FORMAT, "burn-duration sensor")
-        return cls(model=model_from_dict(d["model"], "burn sensor"),
-                   report=dict(d.get("report", {})))
+    def from_network(cls, model: MLPSurrogate, *, report: dict | None = None,
+                     **params: Any) -> BurnDurationSensor:
+        """A fitted sensor around a trained network (inputs :data:`FEATURES`)."""
+        if list(model.feature_names_in_) != list(FEATURES):
+            raise bad("model.inputs", ",".join(model.feature_names_in_),
+                      f"the burn-duration network takes {','.join(FEATURES)}")
+        s = cls(**params)
+        s.model_ = model
+        s.report_ = dict(report or {})
+        return s
+
+    @property
+    def model(self) -> MLPSurrogate:
+        """The network (``model_``)."""
+        self._check_fitted("model")
+        return self.model_
+
+    @property
+    def report(self) -> dict:
+        """How the sensor was found (search, hold-out errors, counts)."""
+        self._check_fitted("report")
+        return self.report_
+
+    @property
+    def input_names_(self) -> tuple[str, ...]:
+        """The inputs, in the column order of :meth:`predict_gradient`."""
+        if "model_" not in self.__dict__:
+            raise AttributeError("input_names_")
+        return BURN_INPUTS
+
+    def fit(self, table: Any, y: Any = None, *,
+            progress: Callable[[dict], None] | None = None) -> BurnDurationSensor:
+        """Structure search on campaign runs; returns ``self`` (see the class docstring).
+        ``progress`` receives each try of the search."""
+        if y is not None:
+            raise bad("y", type(y).__name__, f"the runs table carries the output {OUTPUT}")
+        runs = as_columns(table, field="runs")
+        need = [*BURN_INPUTS, OUTPUT]
+        missing = [c for c in need if c not in runs]
+        if missing:
+            raise ValueError(f"columns: {missing[0]!r} missing: the burn sensor needs "
+                             f"{', '.join(need)}")
+        for k in list(self.__dict__):
+            if k.endswith("_") and not k.startswith("_"):
+                delattr(self, k)
+        burned = np.isfinite(np.asarray(runs[OUTPUT], dtype=float))
+        n_misfired = int(np.sum(~burned))  # no 90 % burn point before EVO: left out, counted
+        if "imep_net_kpa" in runs:  # motored points (closed throttle), as for the MAF sensor
+            burned &= np.asarray(runs["imep_net_kpa"], dtype=float) > 0.0
+        runs = {k: np.asarray(v)[burned] for k, v in runs.items()}
+        n = len(runs["rpm"])
+        groups = (np.asarray(runs["cmv"]) == "blocked").astype(int)
+        fit_i, hold_i = split_indices(n, self.holdout_fraction, self.seed + 303, groups)
+        fit = {k: np.asarray(v)[fit_i] for k, v in runs.items()}
+        hold = {k: np.asarray(v)[hold_i] for k, v in runs.items()}
+        fit_t = _features(fit) | {OUTPUT: np.asarray(fit[OUTPUT], dtype=float)}
+        crit = self.criterion or ErrorCriterion()
+        res = structure_search(fit_t, OUTPUT, inputs=list(FEATURES), start=self.start,
+                               max_hidden=self.max_hidden, n_restarts=self.n_restarts,
+                               max_epochs=self.max_epochs, gamma=self.gamma, criterion=crit,
+                               seed=self.seed, stratify="cmv", progress=progress)
+        rep = res.report(fit_t, OUTPUT)
+        rep["holdout"] = error_metrics(np.asarray(hold[OUTPUT], dtype=float),
+                                       res.model.predict(_features(hold)), crit.tolerance)
+        rep["holdout_index"] = hold_i.tolist()
+        rep["criterion"] = crit.describe()
+        rep["runs_without_90pct_burn_left_out"] = n_misfired
+        self.model_ = res.model
+        self.report_ = rep
+        return self
+
+    # ------------------------------------------------------------------ predict
+    def _predict(self, cols: dict) -> np.ndarray:
+        """10–90 % burn duration [deg CA] for the six inputs (rpm [rev/min], cams [deg], MAP
+        [kPa], spark [deg BTDC], cmv)."""
+        return self.model_.predict(_features(cols))
+
+    def _in_domain(self, cols: dict) -> np.ndarray:
+        return self.model_.in_domain(_features(cols, strict=False))
+
+    def _predict_gradient(self, cols: dict) -> np.ndarray:
+        """Analytic: the network's gradient, with d/d rpm = d/d ln(rpm) / rpm."""
+        f = _features(cols)
+        g = self.model_.gradient(f)
+        g[:, 0] = g[:, 0] / np.broadcast_to(np.asarray(cols["rpm"], dtype=float), len(g))
+        g[:, FEATURES.index("cmv")] = 0.0
+        return g
+
+    # ------------------------------------------------------------------ files
+    def _to_state(self) -> dict[str, Any]:
+        return {"model": self.model_.to_dict(), "report": json_safe(self.report_)}
+
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d["params"] = params_to_json(self)
+        return d
+
+    @classmethod
+    def _from_state(cls, state: dict[str, Any], params: dict[str, Any],
+                    source: str) -> BurnDurationSensor:
+        p = params_from_json(cls, params, source)
+        return cls.from_network(nested_network(state["model"], f"{source}: model", FEATURES),
+                                report=dict(state.get("report") or {}), **p)
+
+    @classmethod
+    def from_dict(cls, d, source: str = "sensor") -> BurnDurationSensor:
+        """Rebuild from :meth:`to_dict` data (or a version-1 file of earlier enginecal)."""
+        if isinstance(d, dict) and d.get("format") == cls._format and d.get("version") == 1:
+            from enginecal.surrogate.mlp import _guarded
+
+            return _guarded(lambda: cls.from_network(
+                nested_network(d["model"], f"{source}: model", FEATURES),
+                report=dict(d.get("report") or {})), source)
+        return super().from_dict(d, source)
+
+    @classmethod
+    def load(cls, path: str | Path, field: str = "sensor") -> BurnDurationSensor:
+        """Read a sensor file written by :meth:`save` (or by earlier enginecal)."""
+        d = read_json(path, field, format=cls._format, version=(cls._version, 1),
+                      what="burn-duration sensor")
+        return cls.from_dict(d, f"{field} {str(path)!r}")
 
 
 def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.1,
@@ -79,33 +239,8 @@ def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.
                       max_hidden: int = 30, n_restarts: int = 5, max_epochs: int = 300,
                       gamma: float = 1.0,
                       progress: Callable[[dict], None] | None = None) -> BurnDurationSensor:
-    """Structure search on campaign runs; ``holdout_fraction`` (stratified by CMV) is kept
-    out of the search and reported as the validation in ``report['holdout']``."""
-    need = [*BURN_INPUTS, OUTPUT]
-    missing = [c for c in need if c not in runs]
-    if missing:
-        raise ValueError(f"columns: {missing[0]!r} missing: the burn sensor needs "
-                         f"{', '.join(need)}")
-    burned = np.isfinite(np.asarray(runs[OUTPUT], dtype=float))
-    n_misfired = int(np.sum(~burned))  # no 90 % burn point before EVO: left out, counted
-    if "imep_net_kpa" in runs:  # motored points (closed throttle), as for the MAF sensor
-        burned &= np.asarray(runs["imep_net_kpa"], dtype=float) > 0.0
-    runs = {k: np.asarray(v)[burned] for k, v in runs.items()}
-    n = len(runs["rpm"])
-    groups = (np.asarray(runs["cmv"]) == "blocked").astype(int)
-    fit_i, hold_i = split_indices(n, holdout_fraction, seed + 303, groups)
-    fit = {k: np.asarray(v)[fit_i] for k, v in runs.items()}
-    hold = {k: np.asarray(v)[hold_i] for k, v in runs.items()}
-    fit_t = _features(fit) | {OUTPUT: np.asarray(fit[OUTPUT], dtype=float)}
-    crit = criterion or ErrorCriterion()
-    res = structure_search(fit_t, OUTPUT, inputs=list(FEATURES), start=start,
-                           max_hidden=max_hidden, n_restarts=n_restarts, max_epochs=max_epochs,
-                           gamma=gamma, criterion=crit, seed=seed, stratify="cmv",
-                           progress=progress)
-    rep = res.report(fit_t, OUTPUT)
-    rep["holdout"] = error_metrics(np.asarray(hold[OUTPUT], dtype=float),
-                                   res.model.predict(_features(hold)), crit.tolerance)
-    rep["holdout_index"] = hold_i.tolist()
-    rep["criterion"] = crit.describe()
-    rep["runs_without_90pct_burn_left_out"] = n_misfired
-    return BurnDurationSensor(model=res.model, report=rep)
+    """Structure search on campaign runs: ``BurnDurationSensor(**settings).fit(runs)``."""
+    return BurnDurationSensor(seed=seed, holdout_fraction=holdout_fraction,
+                              criterion=criterion, start=start, max_hidden=max_hidden,
+                              n_restarts=n_restarts, max_epochs=max_epochs,
+                              gamma=gamma).fit(runs, progress=progress)

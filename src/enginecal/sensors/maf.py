@@ -37,112 +37,445 @@ Architecture of Figure 3-7, in three parts:
 Because ṁ = k·base, the relative error of the compensated air flow equals the relative error
 of k: the structure-search criterion (±5 %) on k is the criterion on the sensor output.
 """
-
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from enginecal.constants import P_AMB_REF_KPA, R_AIR_J_PER_KG_K, S_PER_H, T_AMB_REF_K
+from enginecal.errors import bad
+from enginecal.estimator import Estimator, as_columns
+from enginecal.io import json_safe, read_json
 from enginecal.surrogate import (
     ErrorCriterion,
     MLPSurrogate,
     error_metrics,
-    model_from_dict,
     split_indices,
     structure_search,
 )
-from enginecal.surrogate.store import model_to_dict, read_json_file, write_json_file
+from enginecal.surrogate.composite import (
+    ln_rpm,
+    nested_network,
+    params_from_json,
+    params_to_json,
+)
+from enginecal.surrogate.data import KNOWN_CATEGORIES
 
-__all__ = ["BUNDLED_SENSOR", "COMP_INPUTS", "MAF_INPUTS", "P_REF_KPA", "T_REF_K", "MafSensor",
-           "build_maf_sensor", "fit_temperature_exponent", "parity_figures", "plot_maf_figures",
-           "reference_training_table", "speed_density_flow_kg_per_h"]
+__all__ = ["BUNDLED_SENSOR", "COMP_INPUTS", "MAF_INPUTS", "P_REF_KPA", "SENSOR_INPUTS",
+           "T_REF_K", "MafSensor", "build_maf_sensor", "fit_temperature_exponent",
+           "parity_figures", "plot_maf_figures", "reference_training_table",
+           "speed_density_flow_kg_per_h"]
 
-P_REF_KPA = 101.325
-T_REF_K = 298.15
+P_REF_KPA = P_AMB_REF_KPA
+"""Reference ambient pressure [kPa] (101.325)."""
+T_REF_K = T_AMB_REF_K
+"""Reference ambient temperature [K] (298.15)."""
 MAF_INPUTS = ("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "cmv")
 COMP_INPUTS = (*MAF_INPUTS, "dp_amb_kpa")
+SENSOR_INPUTS = (*MAF_INPUTS, "p_amb_kpa", "t_amb_k")
+"""Inputs of :meth:`MafSensor.predict` (the last two optional: default reference ambient)."""
 REF_FEATURES = ("ln_rpm", "icl_atdc", "ecl_btdc", "map_kpa", "cmv")
 COMP_FEATURES = (*REF_FEATURES, "dp_amb_kpa")
 OUTPUT = "air_flow_kg_per_h"
-R_AIR = 287.05  # J/(kg K), dry air
 
 
 def speed_density_flow_kg_per_h(rpm, map_kpa, displacement_m3: float, t_k: float = T_REF_K):
     """Ideal filling ṁ_sd = ρ(MAP, T)·V_d·rpm/120 [kg/h] (four-stroke; ρ ideal gas)."""
-    rho = np.asarray(map_kpa, dtype=float) * 1e3 / (R_AIR * t_k)
-    return rho * displacement_m3 * np.asarray(rpm, dtype=float) / 120.0 * 3600.0
+    rho = np.asarray(map_kpa, dtype=float) * 1e3 / (R_AIR_J_PER_KG_K * t_k)
+    return rho * displacement_m3 * np.asarray(rpm, dtype=float) / 120.0 * S_PER_H
 
 
 def _features(rpm, icl, ecl, map_kpa, cmv, dp=None) -> dict:
-    f = {"ln_rpm": np.log(np.asarray(rpm, dtype=float)), "icl_atdc": np.asarray(icl, float),
+    f = {"ln_rpm": ln_rpm(rpm), "icl_atdc": np.asarray(icl, float),
          "ecl_btdc": np.asarray(ecl, float), "map_kpa": np.asarray(map_kpa, float),
          "cmv": np.asarray(cmv, dtype=object)}
     if dp is not None:
         f["dp_amb_kpa"] = np.asarray(dp, dtype=float)
     return f
-_FORMAT = "enginecal.sensor.maf"
+
+
 BUNDLED_SENSOR = Path(__file__).with_name("data") / "maf_sensor.json"
 """The sensor trained for the bundled default engine (``make sensor-data``)."""
 _REF_TOL_KPA = 0.05  # runs within this of p_ref count as reference-ambient runs
+_T_SPAN_K = 30.0  # default temperature domain: T_ref ± 30 K (where n is measured)
 
 
-@dataclass
-class MafSensor:
-    """Reference network + compensation network + temperature correction (Fig. 3-7)."""
+def _cmv_text(cmv: np.ndarray) -> np.ndarray:
+    """The CMV column as text (codes 0/1 of the fixed order unblocked/blocked accepted)."""
+    levels = KNOWN_CATEGORIES["cmv"]
+    out = np.empty(cmv.size, dtype=object)
+    for i, v in enumerate(cmv.ravel()):
+        if (isinstance(v, int | float | np.number) and not isinstance(v, bool)
+                and float(v) in (0.0, 1.0)):
+            out[i] = levels[int(v)]
+        else:
+            out[i] = v if isinstance(v, str) else str(v)
+    return out
 
-    reference: MLPSurrogate
-    compensation: MLPSurrogate | None
-    displacement_m3: float
-    temperature_exponent: float = 1.0
-    p_ref_kpa: float = P_REF_KPA
-    t_ref_k: float = T_REF_K
-    report: dict = field(default_factory=dict)
+
+def _floats(v, strict: bool, name: str) -> np.ndarray:
+    """``v`` as a float array; text that is not a number is an error (``strict``) or NaN."""
+    try:
+        return np.atleast_1d(np.asarray(v, dtype=float))
+    except (TypeError, ValueError):
+        if strict:
+            raise bad(name, "text", "a number is needed") from None
+        flat = np.atleast_1d(np.asarray(v, dtype=object))
+        out = np.full(flat.shape, np.nan)
+        for i, x in enumerate(flat.ravel()):
+            try:
+                out.flat[i] = float(x)
+            except (TypeError, ValueError):
+                pass
+        return out
+
+
+class MafSensor(Estimator):
+    """Reference network + compensation network + temperature correction (Fig. 3-7).
+
+    An :class:`~enginecal.estimator.Estimator`: ``MafSensor(displacement_m3=...).fit(runs)``
+    runs the two structure searches on campaign runs (see :meth:`fit`), ``predict(table)``
+    gives the air flow [kg/h], ``predict_gradient`` its analytic derivatives, ``in_domain``
+    checks every input, ``save`` / ``load`` one JSON file.
+
+    Parameters
+    ----------
+    displacement_m3 : float
+        Displaced volume of the engine [m³] (speed-density normalisation of the reference
+        network).
+    temperature_exponent : float
+        n of ``ṁ ∝ (T_ref/T_amb)^n``; 1 = ideal gas. :meth:`calibrate_temperature` measures it.
+    p_ref_kpa, t_ref_k : float
+        Reference ambient [kPa, K] of the reference network.
+    t_amb_range_k : (float, float)
+        Ambient temperatures [K] inside the domain (default T_ref ± 30 K, where the exponent
+        is measured; :meth:`calibrate_temperature` sets the measured range).
+    seed, holdout_fraction, criterion, start, max_hidden, n_restarts, max_epochs, gamma :
+        Structure search of the reference network (Fig. 3-6); ``holdout_fraction`` of the
+        runs is kept out of the search and reported.
+    comp_start, comp_gamma :
+        First hidden size and msereg γ of the compensation network's search.
+    fired_only : bool
+        Leave out runs with net IMEP ≤ 0 (motored points at closed throttle).
+
+    Learned attributes
+    ------------------
+    ``reference_`` and ``compensation_`` (:class:`MLPSurrogate`, the latter None without
+    ambient runs), ``report_`` (dict: searches, held-out errors, temperature fit);
+    ``reference``, ``compensation`` and ``report`` read them.
+    """
+
+    _format = "enginecal.sensor.maf"
+    _version = 2
+    _fitted_attr = "reference_"
+
+    def __init__(self, displacement_m3: float | None = None, *,
+                 temperature_exponent: float = 1.0, p_ref_kpa: float = P_REF_KPA,
+                 t_ref_k: float = T_REF_K,
+                 t_amb_range_k: tuple[float, float] = (T_REF_K - _T_SPAN_K, T_REF_K + _T_SPAN_K),
+                 seed: int = 0, holdout_fraction: float = 0.1,
+                 criterion: ErrorCriterion | None = None, start: int = 4, max_hidden: int = 30,
+                 n_restarts: int = 5, max_epochs: int = 300, gamma: float = 1.0,
+                 comp_start: int = 2, comp_gamma: float = 0.99, fired_only: bool = True):
+        self.displacement_m3 = displacement_m3
+        self.temperature_exponent = temperature_exponent
+        self.p_ref_kpa = p_ref_kpa
+        self.t_ref_k = t_ref_k
+        self.t_amb_range_k = t_amb_range_k
+        self.seed = seed
+        self.holdout_fraction = holdout_fraction
+        self.criterion = criterion
+        self.start = start
+        self.max_hidden = max_hidden
+        self.n_restarts = n_restarts
+        self.max_epochs = max_epochs
+        self.gamma = gamma
+        self.comp_start = comp_start
+        self.comp_gamma = comp_gamma
+        self.fired_only = fired_only
+
+    @classmethod
+    def from_networks(cls, reference: MLPSurrogate, compensation: MLPSurrogate | None,
+                      displacement_m3: float, *, report: dict | None = None,
+                      **params: Any) -> MafSensor:
+        """A fitted sensor assembled from trained networks (``params``: constructor
+        parameters such as ``temperature_exponent``)."""
+        s = cls(displacement_m3=displacement_m3, **params)
+        s.reference_ = reference
+        s.compensation_ = compensation
+        s.report_ = dict(report or {})
+        return s
+
+    # ------------------------------------------------------------------ learned parts
+    @property
+    def reference(self) -> MLPSurrogate:
+        """The reference network (``reference_``)."""
+        self._check_fitted("reference")
+        return self.reference_
+
+    @property
+    def compensation(self) -> MLPSurrogate | None:
+        """The ambient-pressure compensation network (``compensation_``) or None."""
+        self._check_fitted("compensation")
+        return self.compensation_
+
+    @property
+    def report(self) -> dict:
+        """How the sensor was found: searches, held-out errors, temperature fit."""
+        self._check_fitted("report")
+        return self.report_
+
+    @property
+    def input_names_(self) -> tuple[str, ...]:
+        """The inputs, in the column order of :meth:`predict_gradient`."""
+        if "reference_" not in self.__dict__:
+            raise AttributeError("input_names_")
+        return SENSOR_INPUTS
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, table: Any, y: Any = None, *,
+            progress: Callable[[str, dict], None] | None = None) -> MafSensor:
+        """Train the sensor on campaign runs (columns of
+        :func:`~enginecal.sensors.runs.read_runs`: rpm, icl_atdc, ecl_btdc, map_kpa, cmv,
+        p_amb_kpa, air_flow_kg_per_h; imep_net_kpa if present). Returns ``self``.
+
+        Runs at the reference ambient (|p_amb − p_ref| ≤ 0.05 kPa) train the reference
+        network; the others the compensation network. ``holdout_fraction`` of each set
+        (stratified by CMV, seeded) is kept out of the search altogether and used only for
+        the validation in ``report`` (never seen by training or structure selection);
+        ``report`` keeps their positions within the reference / ambient subsets
+        (``*_holdout_index``).
+
+        ``comp_gamma``: msereg ratio γ (3-2) of the compensation network. Its target k stays
+        within a few per cent of 1, and with plain mse (γ = 1) the small networks the search
+        accepts extrapolated wildly on single held-out runs (up to 34 % off on the default
+        engine); γ = 0.99 keeps the weights small and k smooth (held-out runs within ±5 %:
+        91 % with γ = 1, 97 % with γ = 0.99).
+
+        ``fired_only``: runs with net IMEP ≤ 0 are left out (and counted in the report). They
+        lie at nearly closed throttle (MAP ≈ 8–22 kPa on the default engine), where the
+        engine is motored rather than fired (an ECU is in deceleration fuel cut-off there)
+        and the residual-dominated, misfiring cycles make the air flow a different function;
+        on the default engine's campaign they were a third of the runs outside ±5 %.
+
+        ``progress(part, row)`` receives each structure-search try (part "reference" or
+        "compensation").
+        """
+        if y is not None:
+            raise bad("y", type(y).__name__, f"the runs table carries the output {OUTPUT}")
+        disp = self.displacement_m3
+        if not (isinstance(disp, int | float) and np.isfinite(disp) and 0.0 < disp < 0.1):
+            raise bad("displacement_m3", f"{disp!r}", "the engine's displaced volume, "
+                      "0 to 0.1 m³ (e.g. spec.geometry.displacement_m3)")
+        runs = as_columns(table, field="runs")
+        need = [*MAF_INPUTS, "p_amb_kpa", OUTPUT]
+        missing = [c for c in need if c not in runs]
+        if missing:
+            raise ValueError(f"columns: {missing[0]!r} missing: the MAF sensor needs "
+                             f"{', '.join(need)}")
+        for k in self.__dict__.copy():
+            if k.endswith("_") and not k.startswith("_"):
+                delattr(self, k)
+        p_ref = float(self.p_ref_kpa)
+        crit = self.criterion or ErrorCriterion()
+        n_motored = 0
+        if self.fired_only and "imep_net_kpa" in runs:
+            fired = np.asarray(runs["imep_net_kpa"], dtype=float) > 0.0
+            n_motored = int(np.sum(~fired))
+            runs = _subset(runs, fired)
+        pamb = np.asarray(runs["p_amb_kpa"], dtype=float)
+        is_ref = np.abs(pamb - p_ref) <= _REF_TOL_KPA
+        if is_ref.sum() < 20:
+            raise ValueError(f"p_amb_kpa: {int(is_ref.sum())} runs at the reference ambient "
+                             f"{p_ref} kPa: at least 20 are needed (run plan 'maf_reference')")
+        cmv_code = lambda t: (np.asarray(t["cmv"]) == "blocked").astype(int)  # noqa: E731
+        ref_all = _subset(runs, is_ref)
+        fit_i, hold_i = split_indices(len(ref_all["rpm"]), self.holdout_fraction,
+                                      self.seed + 101, cmv_code(ref_all))
+        ref_fit, ref_hold = _subset(ref_all, fit_i), _subset(ref_all, hold_i)
+        cb = (lambda row: progress("reference", row)) if progress else None
+        ref_t, sd = reference_training_table(ref_fit, float(disp))
+        ref_res = structure_search(ref_t, "speed_density_ve", inputs=list(REF_FEATURES),
+                                   start=self.start, max_hidden=self.max_hidden,
+                                   n_restarts=self.n_restarts, max_epochs=self.max_epochs,
+                                   gamma=self.gamma, criterion=crit, seed=self.seed,
+                                   stratify="cmv", progress=cb)
+        self.reference_ = ref_res.model
+        self.compensation_ = None
+        self.report_ = {}
+        report = {"reference": ref_res.report(ref_t, "speed_density_ve", scale=sd),
+                  "reference_holdout": error_metrics(ref_hold[OUTPUT], self.predict(ref_hold),
+                                                     crit.tolerance),
+                  "reference_holdout_index": hold_i.tolist()}
+        amb = _subset(runs, ~is_ref)
+        if len(amb["rpm"]) >= 20:
+            fit_i, hold_i = split_indices(len(amb["rpm"]), self.holdout_fraction,
+                                          self.seed + 202, cmv_code(amb))
+            amb_fit, amb_hold = _subset(amb, fit_i), _subset(amb, hold_i)
+            base = self.components(amb_fit["rpm"], amb_fit["icl_atdc"], amb_fit["ecl_btdc"],
+                                   amb_fit["map_kpa"], amb_fit["cmv"],
+                                   amb_fit["p_amb_kpa"])["similarity"]
+            comp_t = _features(amb_fit["rpm"], amb_fit["icl_atdc"], amb_fit["ecl_btdc"],
+                               amb_fit["map_kpa"], amb_fit["cmv"],
+                               amb_fit["p_amb_kpa"] - p_ref)
+            comp_t["maf_compensation"] = np.asarray(amb_fit[OUTPUT], dtype=float) / base
+            cb = (lambda row: progress("compensation", row)) if progress else None
+            comp_res = structure_search(comp_t, "maf_compensation", inputs=list(COMP_FEATURES),
+                                        start=self.comp_start, max_hidden=self.max_hidden,
+                                        n_restarts=self.n_restarts, max_epochs=self.max_epochs,
+                                        gamma=self.comp_gamma, criterion=crit,
+                                        seed=self.seed + 1, stratify="cmv", progress=cb)
+            uncompensated = self.predict(amb_hold)  # still without the compensation network
+            self.compensation_ = comp_res.model
+            hold_pred = self.predict(amb_hold)
+            raw_ref = self.reference_flow(amb_hold["rpm"], amb_hold["icl_atdc"],
+                                          amb_hold["ecl_btdc"], amb_hold["map_kpa"],
+                                          amb_hold["cmv"])
+            report |= {
+                "compensation": comp_res.report(comp_t, "maf_compensation", scale=base),
+                "compensation_factor_range": [float(np.min(comp_t["maf_compensation"])),
+                                              float(np.max(comp_t["maf_compensation"]))],
+                "ambient_holdout": error_metrics(amb_hold[OUTPUT], hold_pred, crit.tolerance),
+                "ambient_holdout_index": hold_i.tolist(),
+                "ambient_holdout_similarity_only": error_metrics(
+                    amb_hold[OUTPUT], uncompensated, crit.tolerance),
+                "ambient_holdout_no_ambient_handling": error_metrics(amb_hold[OUTPUT], raw_ref,
+                                                                     crit.tolerance),
+            }
+        self.report_ = report | {"criterion": crit.describe(), "seed": self.seed,
+                                 "motored_runs_left_out": n_motored,
+                                 "n_reference_runs": int(is_ref.sum()),
+                                 "n_ambient_runs": int((~is_ref).sum())}
+        return self
 
     # ------------------------------------------------------------------ predict
+    def _checked(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa, t_amb_k, strict: bool):
+        names = ("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "p_amb_kpa", "t_amb_k")
+        b = np.broadcast_arrays(*(_floats(v, strict, n) for v, n in
+                                  zip((rpm, icl_atdc, ecl_btdc, map_kpa, p_amb_kpa, t_amb_k),
+                                      names, strict=True)))
+        arrs = [np.ascontiguousarray(v).ravel() for v in b]
+        cmv_ = _cmv_text(np.broadcast_to(np.asarray(cmv, dtype=object), b[0].shape).ravel())
+        if strict:
+            for name, a in zip(names, arrs, strict=True):
+                badrow = ~np.isfinite(a)
+                if badrow.any():
+                    i = int(np.argmax(badrow))
+                    raise bad(name, f"row {i} = {a[i]!r}", "inputs must be finite")
+            for name, a in (("rpm", arrs[0]), ("p_amb_kpa", arrs[4]), ("t_amb_k", arrs[5])):
+                if np.any(a <= 0.0):
+                    i = int(np.argmax(a <= 0.0))
+                    raise bad(name, f"row {i} = {a[i]:g}", "must be > 0")
+        return (*arrs, cmv_)
+
     def components(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA,
                    t_amb_k=T_REF_K) -> dict[str, np.ndarray]:
         """Every stage of the sensor for broadcastable inputs [rpm, deg, deg, kPa, -, kPa, K].
 
         Keys: ``reference`` (ṁ_ref at the similar state, kg/h), ``similarity`` (·p_amb/p_ref),
         ``compensation`` (k), ``temperature`` ((T_ref/T)^n), ``air_flow_kg_per_h`` and
-        ``in_domain`` (both networks' validity domains).
+        ``in_domain`` (every input: both networks' validity domains, the ambient temperature
+        range, finite positive values). A non-finite or non-positive speed, ambient pressure
+        or temperature is a one-line error here (``in_domain`` flags them instead).
         """
-        b = np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, dtype=float)) for v in
-                                  (rpm, icl_atdc, ecl_btdc, map_kpa, p_amb_kpa, t_amb_k)))
-        rpm_, icl_, ecl_, map_, pamb, tamb = (np.ascontiguousarray(v).ravel() for v in b)
-        cmv_ = np.broadcast_to(np.asarray(cmv, dtype=object), b[0].shape).ravel()
-        if np.any(pamb <= 0.0) or np.any(tamb <= 0.0):
-            raise ValueError("p_amb_kpa/t_amb_k: must be > 0")
+        self._check_fitted("predict")
+        rpm_, icl_, ecl_, map_, pamb, tamb, cmv_ = self._checked(
+            rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa, t_amb_k, strict=True)
         ratio = pamb / self.p_ref_kpa
         ref_q = _features(rpm_, icl_, ecl_, map_ / ratio, cmv_)
-        m_ref = self.reference.predict(ref_q) * speed_density_flow_kg_per_h(
+        m_ref = self.reference_.predict(ref_q) * speed_density_flow_kg_per_h(
             rpm_, map_ / ratio, self.displacement_m3)
-        ok = self.reference.in_domain(ref_q)
         sim = m_ref * ratio
         k = np.ones_like(sim)
-        if self.compensation is not None:
+        if self.compensation_ is not None:
             comp_q = _features(rpm_, icl_, ecl_, map_, cmv_, pamb - self.p_ref_kpa)
             at_ref = np.abs(pamb - self.p_ref_kpa) <= _REF_TOL_KPA
-            k = np.where(at_ref, 1.0, self.compensation.predict(comp_q))
-            ok &= at_ref | self.compensation.in_domain(comp_q)
+            k = np.where(at_ref, 1.0, self.compensation_.predict(comp_q))
         temp = (self.t_ref_k / tamb) ** self.temperature_exponent
+        ok = self._domain(rpm_, icl_, ecl_, map_, pamb, tamb, cmv_)
         return {"reference": m_ref, "similarity": sim, "compensation": k, "temperature": temp,
                 "air_flow_kg_per_h": sim * k * temp, "in_domain": ok}
 
-    def predict(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA,
-                t_amb_k=T_REF_K) -> np.ndarray:
-        """Cylinder air flow [kg/h] (all cylinders) for broadcastable inputs."""
-        return self.components(rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa,
-                               t_amb_k)["air_flow_kg_per_h"]
+    def _domain(self, rpm_, icl_, ecl_, map_, pamb, tamb, cmv_) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            ok = np.isfinite(np.column_stack([rpm_, icl_, ecl_, map_, pamb, tamb])).all(axis=1)
+            ok &= (rpm_ > 0.0) & (pamb > 0.0) & (tamb > 0.0)
+            lo, hi = (float(v) for v in self.t_amb_range_k)
+            ok &= (tamb >= lo - 1e-9) & (tamb <= hi + 1e-9)
+            ratio = pamb / self.p_ref_kpa
+            ok &= self.reference_.in_domain(_features(rpm_, icl_, ecl_, map_ / ratio, cmv_))
+            if self.compensation_ is not None:
+                at_ref = np.abs(pamb - self.p_ref_kpa) <= _REF_TOL_KPA
+                comp_q = _features(rpm_, icl_, ecl_, map_, cmv_, pamb - self.p_ref_kpa)
+                ok &= at_ref | self.compensation_.in_domain(comp_q)
+        return ok
+
+    def _inputs(self, cols: dict) -> list:
+        missing = [c for c in MAF_INPUTS if c not in cols]
+        if missing:
+            raise bad(missing[0], "missing column",
+                      f"the MAF sensor needs {', '.join(MAF_INPUTS)} (and optionally "
+                      "p_amb_kpa, t_amb_k)")
+        n = len(np.atleast_1d(cols["rpm"]))
+        return [cols["rpm"], cols["icl_atdc"], cols["ecl_btdc"], cols["map_kpa"], cols["cmv"],
+                cols.get("p_amb_kpa", np.full(n, self.p_ref_kpa)),
+                cols.get("t_amb_k", np.full(n, self.t_ref_k))]
+
+    def _predict(self, cols: dict) -> np.ndarray:
+        return self.components(*self._inputs(cols))["air_flow_kg_per_h"]
+
+    def _in_domain(self, cols: dict) -> np.ndarray:
+        return self._domain(*self._checked(*self._inputs(cols), strict=False))
+
+    def _predict_gradient(self, cols: dict) -> np.ndarray:
+        """Analytic chain: ṁ = η_sd(ln rpm, ICL, ECL, MAP·p_ref/p_amb, CMV)·c·MAP·rpm ·
+        k(ln rpm, ICL, ECL, MAP, CMV, p_amb − p_ref) · (T_ref/T_amb)^n."""
+        rpm_, icl_, ecl_, map_, pamb, tamb, cmv_ = self._checked(*self._inputs(cols),
+                                                                 strict=True)
+        ratio = pamb / self.p_ref_kpa
+        ms = map_ / ratio
+        ref_q = _features(rpm_, icl_, ecl_, ms, cmv_)
+        eta = self.reference_.predict(ref_q)
+        ge = self.reference_.gradient(ref_q)  # d η / d (ln rpm, icl, ecl, ms, cmv code)
+        c = speed_density_flow_kg_per_h(1.0, 1.0, self.displacement_m3)  # kg/h per rpm·kPa
+        sim = eta * c * map_ * rpm_
+        d_sim = np.zeros((len(rpm_), 7))
+        d_sim[:, 0] = c * map_ * (eta + ge[:, 0])  # rpm · dη/drpm = dη/d ln rpm
+        d_sim[:, 1] = c * map_ * rpm_ * ge[:, 1]
+        d_sim[:, 2] = c * map_ * rpm_ * ge[:, 2]
+        d_sim[:, 3] = c * rpm_ * (eta + ms * ge[:, 3])
+        d_sim[:, 5] = -c * map_ * rpm_ * ge[:, 3] * ms / pamb
+        k = np.ones_like(sim)
+        d_k = np.zeros_like(d_sim)
+        if self.compensation_ is not None:
+            comp_q = _features(rpm_, icl_, ecl_, map_, cmv_, pamb - self.p_ref_kpa)
+            at_ref = np.abs(pamb - self.p_ref_kpa) <= _REF_TOL_KPA
+            gk = self.compensation_.gradient(comp_q)
+            k = np.where(at_ref, 1.0, self.compensation_.predict(comp_q))
+            off = ~at_ref
+            d_k[off, 0] = gk[off, 0] / rpm_[off]
+            d_k[off, 1] = gk[off, 1]
+            d_k[off, 2] = gk[off, 2]
+            d_k[off, 3] = gk[off, 3]
+            d_k[off, 5] = gk[off, 5]
+        n_exp = self.temperature_exponent
+        temp = (self.t_ref_k / tamb) ** n_exp
+        g = temp[:, None] * (d_sim * k[:, None] + sim[:, None] * d_k)
+        g[:, 6] = sim * k * (-n_exp * temp / tamb)
+        g[:, 4] = 0.0  # cmv: a position switch
+        return g
 
     def calibrate_temperature(self, spec, engine=None) -> dict:
         """Measure the temperature exponent on the engine (:func:`fit_temperature_exponent`),
-        store it and its data in the sensor; returns the fit."""
+        store it, its data and the measured temperature range in the sensor; returns the
+        fit."""
         fit = fit_temperature_exponent(spec, engine=engine)
         self.temperature_exponent = fit["temperature_exponent"]
+        temps = [float(r["t_amb_k"]) for r in fit["per_point"]]
+        self.t_amb_range_k = (min(temps), max(temps))
         self.report["temperature_fit"] = fit
         return fit
 
@@ -152,38 +485,63 @@ class MafSensor:
         return self.reference.predict(q) * speed_density_flow_kg_per_h(rpm, map_kpa,
                                                                         self.displacement_m3)
 
-    def predict_table(self, t: dict) -> np.ndarray:
-        """Air flow for a table with the input columns (p_amb_kpa, t_amb_k optional)."""
-        n = len(np.atleast_1d(t["rpm"]))
-        return self.predict(t["rpm"], t["icl_atdc"], t["ecl_btdc"], t["map_kpa"], t["cmv"],
-                            t.get("p_amb_kpa", np.full(n, self.p_ref_kpa)),
-                            t.get("t_amb_k", np.full(n, self.t_ref_k)))
+    def predict_table(self, t) -> np.ndarray:
+        """Same as :meth:`predict` (kept for earlier callers)."""
+        return self.predict(t)
 
     # ------------------------------------------------------------------ files
-    def to_dict(self) -> dict:
-        return {"format": _FORMAT, "version": 1, "p_ref_kpa": self.p_ref_kpa,
-                "displacement_m3": self.displacement_m3,
-                "t_ref_k": self.t_ref_k, "temperature_exponent": self.temperature_exponent,
-                "reference": model_to_dict(self.reference),
-                "compensation": (None if self.compensation is None
-                                 else model_to_dict(self.compensation)),
-                "report": self.report}
+    def _to_state(self) -> dict[str, Any]:
+        return {"reference": self.reference_.to_dict(),
+                "compensation": (None if self.compensation_ is None
+                                 else self.compensation_.to_dict()),
+                "report": json_safe(self.report_)}
 
-    def save(self, path: str | Path) -> Path:
-        """Write the sensor as one JSON file (atomically)."""
-        return write_json_file(path, self.to_dict())
+    def to_dict(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d["params"] = params_to_json(self)
+        return d
 
     @classmethod
-    def load(cls, path: str | Path) -> MafSensor:
-        d = read_json_file(path, "sensor", _FORMAT, "MAF sensor")
-        comp = d.get("compensation")
-        return cls(reference=model_from_dict(d["reference"], "sensor reference"),
-                   compensation=None if comp is None else model_from_dict(comp, "sensor "
-                                                                          "compensation"),
-                   displacement_m3=float(d["displacement_m3"]),
-                   temperature_exponent=float(d["temperature_exponent"]),
-                   p_ref_kpa=float(d["p_ref_kpa"]), t_ref_k=float(d["t_ref_k"]),
-                   report=dict(d.get("report", {})))
+    def _from_state(cls, state: dict[str, Any], params: dict[str, Any],
+                    source: str) -> MafSensor:
+        p = params_from_json(cls, params, source, tuples=("t_amb_range_k",))
+        comp = state.get("compensation")
+        return cls.from_networks(
+            nested_network(state["reference"], f"{source}: reference", REF_FEATURES),
+            None if comp is None else nested_network(comp, f"{source}: compensation",
+                                                     COMP_FEATURES),
+            report=dict(state.get("report") or {}), **p)
+
+    @classmethod
+    def from_dict(cls, d, source: str = "sensor") -> MafSensor:
+        """Rebuild from :meth:`to_dict` data (or a version-1 file of earlier enginecal)."""
+        if isinstance(d, dict) and d.get("format") == cls._format and d.get("version") == 1:
+            from enginecal.surrogate.mlp import _guarded
+
+            def v1():
+                rep = dict(d.get("report") or {})
+                fit = rep.get("temperature_fit") or {}
+                temps = [float(r["t_amb_k"]) for r in fit.get("per_point", [])]
+                t_ref = float(d["t_ref_k"])
+                rng = (min(temps), max(temps)) if temps else (t_ref - _T_SPAN_K,
+                                                              t_ref + _T_SPAN_K)
+                comp = d.get("compensation")
+                return cls.from_networks(
+                    nested_network(d["reference"], f"{source}: reference", REF_FEATURES),
+                    None if comp is None else nested_network(comp, f"{source}: compensation",
+                                                             COMP_FEATURES),
+                    float(d["displacement_m3"]), report=rep,
+                    temperature_exponent=float(d["temperature_exponent"]),
+                    p_ref_kpa=float(d["p_ref_kpa"]), t_ref_k=t_ref, t_amb_range_k=rng)
+            return _guarded(v1, source)
+        return super().from_dict(d, source)
+
+    @classmethod
+    def load(cls, path: str | Path, field: str = "sensor") -> MafSensor:
+        """Read a sensor file written by :meth:`save` (or by earlier enginecal)."""
+        d = read_json(path, field, format=cls._format, version=(cls._version, 1),
+                      what="MAF sensor")
+        return cls.from_dict(d, f"{field} {str(path)!r}")
 
 
 def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0, 4.2)),
@@ -243,102 +601,13 @@ def build_maf_sensor(runs: dict, *, displacement_m3: float, seed: int = 0,
                      gamma: float = 1.0, comp_start: int = 2, comp_gamma: float = 0.99,
                      fired_only: bool = True,
                      progress: Callable[[str, dict], None] | None = None) -> MafSensor:
-    """Train the sensor on campaign runs (columns of :func:`~enginecal.sensors.runs.read_runs`).
-
-    Runs at the reference ambient (|p_amb − p_ref| ≤ 0.05 kPa) train the reference network;
-    the others the compensation network. ``holdout_fraction`` of each set (stratified by
-    CMV, seeded) is kept out of the search altogether and used only for the validation in
-    ``report`` (never seen by training or structure selection); ``report`` keeps their
-    positions within the reference / ambient subsets (``*_holdout_index``).
-
-    ``comp_gamma``: msereg ratio γ (3-2) of the compensation network. Its target k stays
-    within a few per cent of 1, and with plain mse (γ = 1) the small networks the search
-    accepts extrapolated wildly on single held-out runs (up to 34 % off on the default
-    engine); γ = 0.99 keeps the weights small and k smooth (held-out runs within ±5 %:
-    91 % with γ = 1, 97 % with γ = 0.99).
-
-    ``fired_only``: runs with net IMEP ≤ 0 are left out (and counted in the report). They lie
-    at nearly closed throttle (MAP ≈ 8–22 kPa on the default engine), where the engine is
-    motored rather than fired (an ECU is in deceleration fuel cut-off there) and the
-    residual-dominated, misfiring cycles make the air flow a different function; on the
-    default engine's campaign they were a third of the runs outside ±5 %.
-    """
-    need = [*MAF_INPUTS, "p_amb_kpa", OUTPUT]
-    missing = [c for c in need if c not in runs]
-    if missing:
-        raise ValueError(f"columns: {missing[0]!r} missing: the MAF sensor needs "
-                         f"{', '.join(need)}")
-    crit = criterion or ErrorCriterion()
-    n_motored = 0
-    if fired_only and "imep_net_kpa" in runs:
-        fired = np.asarray(runs["imep_net_kpa"], dtype=float) > 0.0
-        n_motored = int(np.sum(~fired))
-        runs = _subset(runs, fired)
-    pamb = np.asarray(runs["p_amb_kpa"], dtype=float)
-    is_ref = np.abs(pamb - P_REF_KPA) <= _REF_TOL_KPA
-    if is_ref.sum() < 20:
-        raise ValueError(f"p_amb_kpa: {int(is_ref.sum())} runs at the reference ambient "
-                         f"{P_REF_KPA} kPa: at least 20 are needed (run plan 'maf_reference')")
-    cmv_code = lambda t: (np.asarray(t["cmv"]) == "blocked").astype(int)  # noqa: E731
-    ref_all = _subset(runs, is_ref)
-    fit_i, hold_i = split_indices(len(ref_all["rpm"]), holdout_fraction, seed + 101,
-                                  cmv_code(ref_all))
-    ref_fit, ref_hold = _subset(ref_all, fit_i), _subset(ref_all, hold_i)
-    cb = (lambda row: progress("reference", row)) if progress else None
-    ref_t, sd = reference_training_table(ref_fit, displacement_m3)
-    ref_res = structure_search(ref_t, "speed_density_ve", inputs=list(REF_FEATURES),
-                               start=start, max_hidden=max_hidden, n_restarts=n_restarts,
-                               max_epochs=max_epochs, gamma=gamma, criterion=crit, seed=seed,
-                               stratify="cmv", progress=cb)
-    sensor = MafSensor(reference=ref_res.model, compensation=None,
-                       displacement_m3=float(displacement_m3))
-    report = {"reference": ref_res.report(ref_t, "speed_density_ve", scale=sd),
-              "reference_holdout": error_metrics(ref_hold[OUTPUT],
-                                                 sensor.predict_table(ref_hold),
-                                                 crit.tolerance),
-              "reference_holdout_index": hold_i.tolist()}
-    amb = _subset(runs, ~is_ref)
-    if len(amb["rpm"]) >= 20:
-        fit_i, hold_i = split_indices(len(amb["rpm"]), holdout_fraction, seed + 202,
-                                      cmv_code(amb))
-        amb_fit, amb_hold = _subset(amb, fit_i), _subset(amb, hold_i)
-        base = sensor.components(amb_fit["rpm"], amb_fit["icl_atdc"], amb_fit["ecl_btdc"],
-                                 amb_fit["map_kpa"], amb_fit["cmv"],
-                                 amb_fit["p_amb_kpa"])["similarity"]
-        comp_t = _features(amb_fit["rpm"], amb_fit["icl_atdc"], amb_fit["ecl_btdc"],
-                           amb_fit["map_kpa"], amb_fit["cmv"],
-                           amb_fit["p_amb_kpa"] - P_REF_KPA)
-        comp_t["maf_compensation"] = np.asarray(amb_fit[OUTPUT], dtype=float) / base
-        cb = (lambda row: progress("compensation", row)) if progress else None
-        comp_res = structure_search(comp_t, "maf_compensation", inputs=list(COMP_FEATURES),
-                                    start=comp_start, max_hidden=max_hidden,
-                                    n_restarts=n_restarts, max_epochs=max_epochs,
-                                    gamma=comp_gamma, criterion=crit, seed=seed + 1,
-                                    stratify="cmv",
-                                    progress=cb)
-        sensor.compensation = comp_res.model
-        hold_pred = sensor.predict_table(amb_hold)
-        uncompensated = MafSensor(reference=sensor.reference, compensation=None,
-                                  displacement_m3=sensor.displacement_m3)
-        raw_ref = sensor.reference_flow(amb_hold["rpm"], amb_hold["icl_atdc"],
-                                        amb_hold["ecl_btdc"], amb_hold["map_kpa"],
-                                        amb_hold["cmv"])
-        report |= {
-            "compensation": comp_res.report(comp_t, "maf_compensation", scale=base),
-            "compensation_factor_range": [float(np.min(comp_t["maf_compensation"])),
-                                          float(np.max(comp_t["maf_compensation"]))],
-            "ambient_holdout": error_metrics(amb_hold[OUTPUT], hold_pred, crit.tolerance),
-            "ambient_holdout_index": hold_i.tolist(),
-            "ambient_holdout_similarity_only": error_metrics(
-                amb_hold[OUTPUT], uncompensated.predict_table(amb_hold), crit.tolerance),
-            "ambient_holdout_no_ambient_handling": error_metrics(amb_hold[OUTPUT], raw_ref,
-                                                                 crit.tolerance),
-        }
-    sensor.report = report | {"criterion": crit.describe(), "seed": seed,
-                              "motored_runs_left_out": n_motored,
-                              "n_reference_runs": int(is_ref.sum()),
-                              "n_ambient_runs": int((~is_ref).sum())}
-    return sensor
+    """Train the sensor on campaign runs: ``MafSensor(**settings).fit(runs)`` (see
+    :meth:`MafSensor.fit` for what each setting does)."""
+    return MafSensor(displacement_m3=displacement_m3, seed=seed,
+                     holdout_fraction=holdout_fraction, criterion=criterion, start=start,
+                     max_hidden=max_hidden, n_restarts=n_restarts, max_epochs=max_epochs,
+                     gamma=gamma, comp_start=comp_start, comp_gamma=comp_gamma,
+                     fired_only=fired_only).fit(runs, progress=progress)
 
 
 def plot_maf_figures(sensor: MafSensor, out_dir: str | Path, *, runs: dict | None = None,

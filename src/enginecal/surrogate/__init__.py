@@ -1,4 +1,4 @@
-"""Neural-network surrogates (dissertation §3.3–3.5, SYSTEM.md §6.4).
+"""Neural-network surrogates (dissertation §3.3–3.5, docs/design.md §6.4).
 
 * :class:`MLPSurrogate` — tanh–tanh–linear MLP, Levenberg–Marquardt on msereg (3-2),
   restarts, optional early stopping, analytic input gradients, validity domain.

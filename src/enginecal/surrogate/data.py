@@ -2,7 +2,7 @@
 
 Inputs arrive as an (N, i) array or as a table (dict of columns, pyarrow Table, pandas
 DataFrame, or a CSV/Parquet file read by :func:`read_table`). Text columns are categorical
-inputs coded 0, 1, …; the CMV keeps the SYSTEM.md §4 order (``unblocked`` = 0,
+inputs coded 0, 1, …; the CMV keeps the docs/design.md §4 order (``unblocked`` = 0,
 ``blocked`` = 1) so that every model codes it the same way. Every problem is a ValueError
 with one line ``<field>: <value>: <what is allowed>``.
 """
@@ -10,12 +10,14 @@ with one line ``<field>: <value>: <what is allowed>``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 
 import numpy as np
 
+from enginecal.io import columns_of, read_table
+
 __all__ = ["KNOWN_CATEGORIES", "as_matrix", "check_training_data", "columns_of", "read_table",
            "structure_string"]
+# ``read_table`` and ``columns_of`` are enginecal.io's, re-exported for older callers.
 
 KNOWN_CATEGORIES: dict[str, tuple[str, ...]] = {"cmv": ("unblocked", "blocked")}
 """Fixed level order of known categorical inputs (code = index)."""
@@ -24,50 +26,6 @@ KNOWN_CATEGORIES: dict[str, tuple[str, ...]] = {"cmv": ("unblocked", "blocked")}
 def structure_string(n_in: int, h1: int, h2: int, n_out: int = 1) -> str:
     """The dissertation's notation ``i-h1-h2-o`` (§3.5.2)."""
     return f"{n_in}-{h1}-{h2}-{n_out}"
-
-
-def read_table(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a CSV or Parquet file as numpy arrays (text columns as object arrays)."""
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"data: {str(p)!r}: file not found")
-    ext = p.suffix.lower()
-    try:
-        if ext == ".parquet":
-            table = pq.read_table(p)
-        elif ext == ".csv":
-            table = pacsv.read_csv(p)
-        else:
-            raise ValueError(f"data: {str(p)!r}: unknown extension {ext!r}: use .parquet or .csv")
-    except ValueError:
-        raise
-    except Exception as exc:  # pyarrow's own errors carry several lines
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"data: {str(p)!r}: cannot be read: {msg}") from None
-    return columns_of(table)
-
-
-def columns_of(X) -> dict[str, np.ndarray]:
-    """A table as ``{name: array}`` (dict, pyarrow Table/RecordBatch or pandas DataFrame)."""
-    if hasattr(X, "column_names") and hasattr(X, "column"):  # pyarrow
-        return {n: _np(X.column(n).to_pylist()) for n in X.column_names}
-    if hasattr(X, "columns") and hasattr(X, "to_numpy") and hasattr(X, "__getitem__"):
-        return {str(n): _np(list(X[n])) for n in X.columns}  # pandas
-    if isinstance(X, Mapping):
-        return {str(k): _np(v) for k, v in X.items()}
-    raise ValueError(f"X: {type(X).__name__}: expected an array or a table of columns")
-
-
-def _np(values) -> np.ndarray:
-    a = np.asarray(values if not np.isscalar(values) else [values])
-    if a.dtype.kind in "OUS":
-        if all(v is None or isinstance(v, int | float | np.number) for v in a.ravel()):
-            return np.array([np.nan if v is None else float(v) for v in a.ravel()])
-        return a.astype(object)
-    return a
 
 
 def _is_table(X) -> bool:
@@ -182,31 +140,66 @@ def check_training_data(X, y=None, *, inputs: Sequence[str] | None = None,
 
 
 def as_matrix(X, names: Sequence[str], categories: Mapping[str, Sequence[str]],
-              n_in: int) -> np.ndarray:
-    """Query inputs (array or table) → (N, i) float matrix in the model's column order."""
+              n_in: int, *, strict: bool = True) -> np.ndarray:
+    """Query inputs (array, table or one-point mapping) → (N, i) float matrix in the model's
+    column order (categorical inputs as their codes; scalars in a mapping are broadcast).
+
+    ``strict`` (for predictions): a non-finite value or an unknown category is a one-line
+    error. ``strict=False`` (for domain tests): such entries become NaN, so that the row
+    is reported outside the domain instead.
+    """
     if _is_table(X):
-        cols = columns_of(X)
+        from enginecal.estimator import as_columns
+
+        cols = as_columns(X, field="X")
         missing = [n for n in names if n not in cols]
         if missing:
             raise ValueError(f"columns: {missing[0]!r} missing: the model needs "
                              f"{', '.join(names)}")
         mats = []
         for n in names:
-            col = cols[n]
+            col = np.asarray(cols[n])
             if col.ndim == 0:
                 col = col.reshape(1)
-            codes, _ = _encode(n, col, categories.get(n), allow_new=False)
+            if strict:
+                codes, _ = _encode(n, col, categories.get(n), allow_new=False)
+            else:
+                codes = _encode_lenient(col, categories.get(n))
             mats.append(codes)
         Xm = np.column_stack(mats)
     else:
-        Xm = np.asarray(X, dtype=float)
+        try:
+            Xm = np.asarray(X, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"X: {type(X).__name__}: a numeric (N, {n_in}) array or a table "
+                             f"with columns {', '.join(names)}") from None
         if Xm.ndim == 1:
             Xm = Xm.reshape(1, -1)
     if Xm.ndim != 2 or Xm.shape[1] != n_in:
         raise ValueError(f"X: shape {Xm.shape}: the model takes {n_in} inputs "
                          f"({', '.join(names)})")
-    bad = ~np.isfinite(Xm)
-    if bad.any():
-        i, j = (int(v) for v in np.argwhere(bad)[0])
-        raise ValueError(f"{names[j]}: row {i} = {Xm[i, j]!r}: inputs must be finite")
+    if strict:
+        bad = ~np.isfinite(Xm)
+        if bad.any():
+            i, j = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(f"{names[j]}: row {i} = {Xm[i, j]!r}: inputs must be finite")
     return Xm
+
+
+def _encode_lenient(col: np.ndarray, levels: Sequence[str] | None) -> np.ndarray:
+    """Codes of a query column, NaN where a value is not a number / not a known level."""
+    if levels is None:
+        if col.dtype.kind == "O":
+            out = np.full(len(col), np.nan)
+            for i, v in enumerate(col):
+                try:
+                    out[i] = float(v)
+                except (TypeError, ValueError):
+                    pass
+            return out
+        return col.astype(float)
+    if col.dtype.kind != "O":
+        codes = col.astype(float)
+        return np.where(np.isin(codes, np.arange(len(levels))), codes, np.nan)
+    index = {lv: float(k) for k, lv in enumerate(levels)}
+    return np.array([index.get(str(v), np.nan) for v in col])

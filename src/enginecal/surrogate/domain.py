@@ -67,13 +67,22 @@ class ValidityDomain:
         return np.where(self.categorical, X * _CATEGORY_SCALE, s)
 
     def distance(self, X: np.ndarray) -> np.ndarray:
-        """Distance of each row to the nearest training point (scaled inputs)."""
-        d, _ = cKDTree(self.points).query(self._scale(np.asarray(X, dtype=float)), k=1)
-        return np.asarray(d, dtype=float)
+        """Distance of each row to the nearest training point (scaled inputs); ``inf`` for a
+        row with a non-finite value."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        finite = np.isfinite(X).all(axis=1)
+        out = np.full(len(X), np.inf)
+        if finite.any() and len(self.points):
+            tree = self.__dict__.get("_tree")
+            if tree is None:
+                tree = self.__dict__["_tree"] = cKDTree(self.points)
+            d, _ = tree.query(self._scale(X[finite]), k=1)
+            out[finite] = d
+        return out
 
     def _in_range(self, X: np.ndarray) -> np.ndarray:
         tol = 1e-9 * np.maximum(np.abs(self.upper - self.lower), 1.0)
-        ok = (X >= self.lower - tol) & (X <= self.upper + tol)
+        ok = (X >= self.lower - tol) & (X <= self.upper + tol)  # False for NaN
         for j in np.flatnonzero(self.categorical):
             ok[:, j] = np.isin(X[:, j], self.levels[j])
         return ok
@@ -95,7 +104,11 @@ class ValidityDomain:
                 j = int(bad[0])
                 allowed = (f"levels {self.levels[j]}" if self.categorical[j]
                            else f"training range {self.lower[j]:g}..{self.upper[j]:g}")
-                out.append(f"{names[j]} = {X[i, j]:g} outside the {allowed}")
+                if not np.isfinite(X[i, j]):
+                    what = "not a known level" if self.categorical[j] else "not finite"
+                    out.append(f"{names[j]} = {X[i, j]:g} {what}: outside the {allowed}")
+                else:
+                    out.append(f"{names[j]} = {X[i, j]:g} outside the {allowed}")
             elif dist[i] > self.threshold:
                 out.append(f"{dist[i]:.3g} from the nearest training point (limit "
                            f"{self.threshold:.3g} in range-scaled inputs)")
@@ -116,11 +129,26 @@ class ValidityDomain:
                 "margin": self.margin}
 
     @classmethod
-    def from_dict(cls, d: dict) -> ValidityDomain:
-        pts = np.asarray(d["points"], dtype=float)
+    def from_dict(cls, d: dict, n_in: int | None = None) -> ValidityDomain:
+        """Rebuild from :meth:`to_dict`; with ``n_in`` every array must have that many inputs
+        (a file whose shapes disagree is a one-line error naming the array)."""
+        from enginecal.errors import bad
+
         lower = np.asarray(d["lower"], dtype=float)
-        return cls(lower=lower, upper=np.asarray(d["upper"], dtype=float),
-                   categorical=np.asarray(d["categorical"], dtype=bool),
-                   levels=[list(map(float, v)) for v in d["levels"]],
-                   points=pts.reshape(-1, len(lower)), threshold=float(d["threshold"]),
-                   margin=float(d["margin"]))
+        n = len(lower) if n_in is None else int(n_in)
+        upper = np.asarray(d["upper"], dtype=float)
+        cat = np.asarray(d["categorical"], dtype=bool)
+        for name, a in (("lower", lower), ("upper", upper), ("categorical", cat)):
+            if a.shape != (n,):
+                raise bad(f"domain.{name}", f"shape {a.shape}", f"{n} values, one per input")
+        levels = [list(map(float, v)) for v in d["levels"]]
+        if len(levels) != n:
+            raise bad("domain.levels", f"{len(levels)} lists", f"{n}, one per input")
+        pts = np.asarray(d["points"], dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != n or len(pts) == 0:
+            raise bad("domain.points", f"shape {pts.shape}", f"(N, {n}) training points")
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()
+                and np.isfinite(pts).all()):
+            raise bad("domain", "non-finite values", "finite ranges and training points")
+        return cls(lower=lower, upper=upper, categorical=cat, levels=levels, points=pts,
+                   threshold=float(d["threshold"]), margin=float(d["margin"]))

@@ -1,9 +1,9 @@
 """Feed-forward MLP surrogate trained by Levenberg–Marquardt (dissertation §3.3, (3-1)–(3-2)).
 
-:class:`MLPSurrogate` is a scikit-learn-style estimator (``fit`` returns self, ``predict``,
-``score``; learned attributes end in ``_``) for the networks of SYSTEM.md §6.4: two tanh
-hidden layers and a linear output, inputs and output mapped to [-1, 1] (MATLAB
-``mapminmax``).
+:class:`MLPSurrogate` is an :class:`enginecal.estimator.Estimator` (``fit`` returns self,
+``predict``, ``predict_gradient``, ``in_domain``, ``save``/``load``, ``score``; learned
+attributes end in ``_``) for the networks of docs/design.md §6.4: two tanh hidden layers and a
+linear output, inputs and output mapped to [-1, 1] (MATLAB ``mapminmax``).
 
 Training minimises the dissertation's regularised performance (3-2)::
 
@@ -28,11 +28,14 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.linalg import LinAlgError, blas, cho_factor, cho_solve
 from threadpoolctl import threadpool_limits
 
+from enginecal.errors import bad
+from enginecal.estimator import Estimator
 from enginecal.surrogate import network as net
 from enginecal.surrogate.data import as_matrix, check_training_data, structure_string
 from enginecal.surrogate.domain import ValidityDomain
@@ -53,7 +56,7 @@ class TrainingRecord:
     perf_history: list[float] = field(default_factory=list, repr=False)
 
 
-class MLPSurrogate:
+class MLPSurrogate(Estimator):
     """``i-h1-h2-1`` tanh–tanh–linear network with Levenberg–Marquardt training.
 
     Parameters
@@ -75,14 +78,24 @@ class MLPSurrogate:
     ``n_features_in_``, ``feature_names_in_``, ``categories_`` (text levels of categorical
     inputs, coded 0, 1, …), ``output_name_``, ``structure_`` ("5-18-18-1"), ``domain_``
     (:class:`ValidityDomain`), ``train_rmse_`` (physical units), ``records_``
-    (:class:`TrainingRecord` per restart), ``fit_seconds_``.
+    (:class:`TrainingRecord` per restart), ``fit_seconds_``; ``input_names_`` is
+    ``feature_names_in_`` (the column order of :meth:`predict_gradient`).
+
+    Saved files (:meth:`save` / :meth:`load`, or :func:`enginecal.surrogate.save_model`)
+    have the header ``format = "enginecal.surrogate.mlp"``, ``version = 2``; files of
+    version 1 (earlier enginecal) are still read.
     """
+
+    _format = "enginecal.surrogate.mlp"
+    _version = 2
+    _fitted_attr = "weights_"
 
     def __init__(self, hidden: tuple[int, int] = (10, 10), *, gamma: float = 1.0,
                  n_restarts: int = 3, max_epochs: int = 300, early_stopping: bool = False,
                  validation_fraction: float = 0.15, max_fail: int = 6, seed: int = 0,
                  mu: float = 1e-3, mu_dec: float = 0.1, mu_inc: float = 10.0,
-                 mu_max: float = 1e10, min_grad: float = 1e-9):
+                 mu_max: float = 1e10, min_grad: float = 1e-9,
+                 inputs: Sequence[str] | None = None, output: str | None = None):
         self.hidden = hidden
         self.gamma = gamma
         self.n_restarts = n_restarts
@@ -96,24 +109,10 @@ class MLPSurrogate:
         self.mu_inc = mu_inc
         self.mu_max = mu_max
         self.min_grad = min_grad
+        self.inputs = inputs
+        self.output = output
 
-    # ---------------------------------------------------------------- sklearn API
-    def get_params(self, deep: bool = True) -> dict:
-        """Constructor parameters (scikit-learn convention)."""
-        return {k: getattr(self, k) for k in (
-            "hidden", "gamma", "n_restarts", "max_epochs", "early_stopping",
-            "validation_fraction", "max_fail", "seed", "mu", "mu_dec", "mu_inc", "mu_max",
-            "min_grad")}
-
-    def set_params(self, **params) -> MLPSurrogate:
-        """Set constructor parameters; unknown names are an error."""
-        valid = self.get_params()
-        for k, v in params.items():
-            if k not in valid:
-                raise ValueError(f"{k}: unknown parameter: allowed {sorted(valid)}")
-            setattr(self, k, v)
-        return self
-
+    # ---------------------------------------------------------------- estimator API
     def fit(self, X, y=None, *, inputs: Sequence[str] | None = None,
             output: str | None = None) -> MLPSurrogate:
         """Train on inputs ``X`` and output ``y``.
@@ -121,11 +120,16 @@ class MLPSurrogate:
         ``X`` is an (N, i) array, or a table (dict of columns, pyarrow Table, pandas
         DataFrame) from which ``inputs`` are taken; text columns (e.g. ``cmv``) are coded as
         category indices. With a table, ``y`` may be the name of the output column (or pass
-        ``output``). Bad data raises ValueError with one line naming the column and row.
+        ``output``). ``inputs`` / ``output`` default to the constructor's, so that
+        ``MLPSurrogate(inputs=[...], output="y").fit(table)`` works. Bad data raises
+        ValueError with one line naming the column and row.
         """
         self._check_params()
         self._vg = None
         h1, h2 = (int(h) for h in self.hidden)
+        inputs = self.inputs if inputs is None else inputs
+        if y is None and output is None:
+            output = self.output
         Xm, yv, names, cats, out_name = check_training_data(X, y, inputs=inputs, output=output,
                                                             n_params=None)
         n_in = Xm.shape[1]
@@ -176,11 +180,45 @@ class MLPSurrogate:
         self.train_rmse_ = float(np.sqrt(np.mean((pred - yv) ** 2)))
         return self
 
+    @property
+    def input_names_(self) -> list[str]:
+        """The inputs in column order (``feature_names_in_``)."""
+        if "feature_names_in_" not in self.__dict__:
+            raise AttributeError("input_names_")
+        return self.feature_names_in_
+
     def predict(self, X) -> np.ndarray:
-        """Output in physical units, shape (N,)."""
-        xn = self._normalise_x(self._matrix(X))
+        """Output in physical units, shape (N,).
+
+        ``X``: a table (dict of columns, pyarrow Table, pandas DataFrame), a mapping of one
+        point, or an (N, i) array in ``feature_names_in_`` order (categorical inputs as their
+        codes). A non-finite input or an unknown category is a one-line error.
+        """
+        self._check_fitted("predict")
+        return self._predict_matrix(self._matrix(X))
+
+    def _predict_matrix(self, Xm: np.ndarray) -> np.ndarray:
+        xn = self._normalise_x(Xm)
         yn = net.forward(self.weights_, xn, *self._hidden())
         return (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
+
+    def predict_gradient(self, X) -> np.ndarray:
+        """d(output)/d(input) in physical units per input unit, shape (N, i), analytic
+        (back-propagation); the columns of categorical inputs are zero (a position switch
+        has no derivative). :meth:`gradient` keeps the derivative w.r.t. the codes."""
+        self._check_fitted("predict_gradient")
+        g = self.gradient(X)
+        g[:, self._categorical_mask()] = 0.0
+        return g
+
+    def _predict(self, cols):  # the Estimator hooks (the public methods above are direct)
+        return self._predict_matrix(self._matrix(cols))
+
+    def _predict_gradient(self, cols):
+        return self.predict_gradient(cols)
+
+    def _in_domain(self, cols):
+        return self.in_domain(cols)
 
     def score(self, X, y) -> float:
         """Coefficient of determination R² of ``predict(X)`` against ``y``."""
@@ -189,7 +227,9 @@ class MLPSurrogate:
         return float(1.0 - np.sum(r * r) / np.sum((y - y.mean()) ** 2))
 
     def gradient(self, X) -> np.ndarray:
-        """d(output)/d(input) in physical units, shape (N, i) (analytic back-propagation)."""
+        """d(output)/d(input) in physical units, shape (N, i) (analytic back-propagation);
+        categorical inputs are differentiated w.r.t. their codes."""
+        self._check_fitted("gradient")
         xn = self._normalise_x(self._matrix(X))
         g = net.input_gradient(self.weights_, xn, *self._hidden())
         return g * (2.0 / self._x_span()) * ((self.y_hi_ - self.y_lo_) / 2.0)
@@ -212,12 +252,20 @@ class MLPSurrogate:
         return v, g
 
     def in_domain(self, X) -> np.ndarray:
-        """True for each row inside the training domain (see :class:`ValidityDomain`)."""
-        return self.domain_.contains(self._matrix(X))
+        """True for each row inside the training domain (see :class:`ValidityDomain`); a row
+        with a non-finite input or an unknown category is outside."""
+        self._check_fitted("in_domain")
+        return self.domain_.contains(self._matrix(X, strict=False))
+
+    def domain_reasons(self, X) -> list[str]:
+        """Why each row is outside the domain ('' for rows inside)."""
+        self._check_fitted("in_domain")
+        return self.domain_.reasons(self._matrix(X, strict=False), self.feature_names_in_)
 
     def check_domain(self, X) -> None:
         """Raise ValueError (one line: row, input, value, range) for the first row outside."""
-        self.domain_.check(self._matrix(X), self.feature_names_in_)
+        self._check_fitted("check_domain")
+        self.domain_.check(self._matrix(X, strict=False), self.feature_names_in_)
 
     @property
     def n_parameters_(self) -> int:
@@ -256,8 +304,56 @@ class MLPSurrogate:
     def _categorical_mask(self) -> np.ndarray:
         return np.array([n in self.categories_ for n in self.feature_names_in_], dtype=bool)
 
-    def _matrix(self, X) -> np.ndarray:
-        return as_matrix(X, self.feature_names_in_, self.categories_, self.n_features_in_)
+    def _matrix(self, X, strict: bool = True) -> np.ndarray:
+        return as_matrix(X, self.feature_names_in_, self.categories_, self.n_features_in_,
+                         strict=strict)
+
+    # ---------------------------------------------------------------- files
+    def _to_state(self) -> dict[str, Any]:
+        w = np.asarray(self.weights_, dtype=float)
+        if not np.isfinite(w).all():
+            raise bad("model", f"{int(np.sum(~np.isfinite(w)))} non-finite weights",
+                      "a diverged network (NaN or inf weights) is not saved")
+        from enginecal.io import json_safe
+
+        return {"structure": self.structure_, "inputs": list(self.feature_names_in_),
+                "output": self.output_name_,
+                "categories": {k: list(v) for k, v in self.categories_.items()},
+                "x_lo": self.x_lo_.tolist(), "x_hi": self.x_hi_.tolist(),
+                "y_lo": float(self.y_lo_), "y_hi": float(self.y_hi_), "weights": w.tolist(),
+                "train_rmse": float(self.train_rmse_), "domain": self.domain_.to_dict(),
+                "extra": json_safe(getattr(self, "extra_", None) or {})}
+
+    @classmethod
+    def _from_state(cls, state: dict[str, Any], params: dict[str, Any],
+                    source: str) -> MLPSurrogate:
+        return _rebuild(cls, state, params, source)
+
+    @classmethod
+    def from_dict(cls, d, source: str = "model") -> MLPSurrogate:
+        """Rebuild from :meth:`to_dict` data, or from a version-1 file's content."""
+        if not isinstance(d, dict) or d.get("format") != cls._format:
+            got = d.get("format") if isinstance(d, dict) else type(d).__name__
+            raise bad(source, f"format {got!r}", f"not an enginecal surrogate ({cls._format!r})")
+        if d.get("version") not in (1, cls._version):
+            raise bad(source, f"version {d.get('version')!r}",
+                      f"this enginecal reads versions 1 and {cls._version}")
+        if isinstance(d, dict) and d.get("format") == cls._format and d.get("version") == 1:
+            state = {k: v for k, v in d.items() if k not in ("params", "hidden")}
+            params = dict(d.get("params") or {})
+            if "hidden" in d:
+                params["hidden"] = d["hidden"]
+            return _guarded(lambda: _rebuild(cls, state, params, source), source)
+        return super().from_dict(d, source)
+
+    @classmethod
+    def load(cls, path, field: str = "model") -> MLPSurrogate:
+        """Read a model file written by :meth:`save` (JSON; version 2, or 1 of earlier
+        enginecal)."""
+        from enginecal.io import read_json
+
+        d = read_json(path, field)
+        return cls.from_dict(d, f"{field} {str(path)!r}")
 
     def _train_lm(self, w, x, y, xv, yv, h1, h2, restart):
         """One Levenberg–Marquardt run on msereg (sse units: γΣe² + (1−γ)(N/P)Σw²)."""
@@ -342,4 +438,62 @@ class MLPSurrogate:
         s = getattr(self, "structure_", None)
         return f"MLPSurrogate(hidden={tuple(self.hidden)}, gamma={self.gamma}" + (
             f", structure_={s!r})" if s else ")")
+
+
+def _guarded(build, source: str):
+    """``build()``, with the errors of a malformed file turned into one line."""
+    try:
+        return build()
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        if isinstance(exc, ValueError) and hasattr(exc, "field"):
+            raise
+        msg = str(exc).splitlines()[0] if str(exc) else ""
+        raise bad(source, "malformed model file", f"{type(exc).__name__}: {msg}") from None
+
+
+def _rebuild(cls, state: dict, params: dict, source: str) -> MLPSurrogate:
+    """A fitted :class:`MLPSurrogate` from its saved state; every array's shape is checked
+    against the structure, and the numbers must be finite."""
+    valid = cls._param_names()
+    params = {k: (list(v) if k == "inputs" and v is not None else v) for k, v in params.items()}
+    unknown = sorted(set(params) - set(valid))
+    if unknown:
+        raise bad(f"{source}: params.{unknown[0]}", "unknown parameter",
+                  f"allowed: {', '.join(valid)}")
+    params = dict(params)
+    h1, h2 = (int(v) for v in params.get("hidden", (10, 10)))
+    params["hidden"] = (h1, h2)
+    m = cls(**params)
+    names = [str(n) for n in state["inputs"]]
+    n_in = len(names)
+    if n_in == 0:
+        raise bad(f"{source}: inputs", "none", "a model has at least one input")
+    m.feature_names_in_ = names
+    m.n_features_in_ = n_in
+    m.categories_ = {str(k): [str(x) for x in v] for k, v in state["categories"].items()}
+    m.output_name_ = str(state["output"])
+    m.structure_ = structure_string(n_in, h1, h2)
+    if str(state.get("structure", m.structure_)) != m.structure_:
+        raise bad(f"{source}: structure", repr(state["structure"]),
+                  f"{n_in} inputs and hidden {h1}, {h2} make {m.structure_}")
+    arrays = {"x_lo": (n_in,), "x_hi": (n_in,), "weights": (net.n_parameters(n_in, h1, h2),)}
+    for key, shape in arrays.items():
+        a = np.ascontiguousarray(state[key], dtype=float)
+        if a.shape != shape:
+            raise bad(f"{source}: {key}", f"{a.size} values",
+                      f"a {m.structure_} network has {shape[0]}")
+        if not np.isfinite(a).all():
+            raise bad(f"{source}: {key}", "non-finite values", "finite numbers are needed")
+        setattr(m, f"{key}_", a)
+    m.y_lo_ = float(state["y_lo"])
+    m.y_hi_ = float(state["y_hi"])
+    if not (np.isfinite(m.y_lo_) and np.isfinite(m.y_hi_) and m.y_hi_ > m.y_lo_):
+        raise bad(f"{source}: y_lo/y_hi", f"{m.y_lo_:g}/{m.y_hi_:g}",
+                  "finite, with y_hi > y_lo")
+    rmse = state.get("train_rmse")
+    m.train_rmse_ = float("nan") if rmse is None else float(rmse)
+    m.domain_ = ValidityDomain.from_dict(state["domain"], n_in)
+    m.records_ = []
+    m.extra_ = dict(state.get("extra") or {})
+    return m
 
