@@ -26,7 +26,7 @@ import annotated_types
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
-from enginecal.errors import EnginecalError, one_line
+from enginecal.errors import EnginecalError
 
 __all__ = [
     "EngineSpecError",
@@ -41,6 +41,12 @@ __all__ = [
 
 _LINE_LIMIT = 2000
 """Longest error line kept (the unknown-key line lists every allowed key of a section)."""
+
+
+def _clean(line: str) -> str:
+    """One line: control characters (newlines included) become spaces, length capped."""
+    text = "".join(ch if ch.isprintable() else " " for ch in str(line))
+    return text if len(text) <= _LINE_LIMIT else text[: _LINE_LIMIT - 1] + "…"
 
 
 class EngineSpecError(EnginecalError):
@@ -58,7 +64,7 @@ class EngineSpecError(EnginecalError):
     """
 
     def __init__(self, lines: Sequence[str], path: str | os.PathLike[str] | None = None):
-        self.lines = [one_line(line, _LINE_LIMIT) for line in lines] or ["engine: invalid"]
+        self.lines = [_clean(line) for line in lines] or ["engine: invalid"]
         field, _, rest = self.lines[0].partition(": ")
         value, _, allowed = rest.partition(": ")
         self.field, self.value, self.allowed = field, value, allowed
@@ -101,7 +107,9 @@ def value_text(value: Any, max_len: int = 72) -> str:
         complete = len(parts) == len(value)
         text = "[" + ", ".join(parts) + ("]" if complete else "")
         if len(text) > max_len or not complete:
-            text = text[: max_len - 5].rstrip(", ") + ", ...]"
+            head = text[: max_len - 5]
+            cut = head.rfind(", ")  # end on a complete item
+            text = (head[:cut] if cut > 0 else head.rstrip(", ")) + ", ...]"
         return f"{text} ({len(value)} value{'' if len(value) == 1 else 's'})"
     if isinstance(value, str) and len(value) > 4 * max_len:
         value = value[: 4 * max_len]  # repr of the head only (a 100 kB name stays cheap)
@@ -110,7 +118,7 @@ def value_text(value: Any, max_len: int = 72) -> str:
         text = repr(value)
     if len(text) > max_len:
         text = text[: max_len - 3] + "..."
-    return one_line(text)
+    return _clean(text)
 
 
 @dataclass(frozen=True)

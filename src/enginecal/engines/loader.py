@@ -122,6 +122,12 @@ def load_engine(path: str | os.PathLike[str] | None = None) -> EngineSpec:
     else:
         label = str(Path(path))
         text = _read_text(Path(path))
+    if not text.strip():
+        raise EngineSpecError(
+            [f"{label}: empty file: an engine TOML needs the tables [geometry], [chamber], "
+             "[valves.intake], [valves.exhaust], [intake], [exhaust], [fuel], "
+             "[heat_transfer], [friction], [combustion], [variability]"], path=path,
+        )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

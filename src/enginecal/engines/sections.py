@@ -463,7 +463,7 @@ class _ValveSet(SourcedSection):
             issues.append(issue("cd_lift_over_d", x, "must start at 0 (closed valve)"))
         elif x[-1] > 1:
             issues.append(issue("cd_lift_over_d", x, "entries must be <= 1 (lift / diameter)"))
-        elif self.max_lift_mm < self.diameter_mm and x[-1] < self.max_lift_over_d:
+        elif self.max_lift_mm <= 0.5 * self.diameter_mm and x[-1] < self.max_lift_over_d:
             issues.append(
                 issue(
                     "cd_lift_over_d",
@@ -1185,6 +1185,21 @@ class EngineSpec(Section):
                     "intake + exhaust valve diameters "
                     f"({num_text(vi.diameter_mm + ve.diameter_mm)}) must be < "
                     f"geometry.bore_mm ({num_text(g.bore_mm)})",
+                    "mm",
+                )
+            )
+        elif row := next(
+            (v for v in (vi, ve) if v.count > 1 and not v.count * v.diameter_mm < g.bore_mm), None
+        ):
+            # the valves of one kind sit side by side on their side of the roof
+            kind = "intake" if row is vi else "exhaust"
+            issues.append(
+                issue(
+                    f"valves.{kind}.diameter_mm",
+                    row.diameter_mm,
+                    f"count × diameter ({row.count} × {num_text(row.diameter_mm)} = "
+                    f"{num_text(row.count * row.diameter_mm)}) must be < geometry.bore_mm "
+                    f"({num_text(g.bore_mm)}): the valves of one kind sit side by side",
                     "mm",
                 )
             )
