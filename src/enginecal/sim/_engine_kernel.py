@@ -10,12 +10,17 @@ with the network.
 
 Arrays (n_c cylinders):
   cyl_i[n_c, 3]   int: network volume index, intake-valve connection, exhaust-valve connection
-  cyl_f[n_c, 2]   float: firing-TDC angle [deg engine], open flag (1 = valves can be open)
+  cyl_f[n_c, 4]   float: firing-TDC angle [deg engine], open flag (1 = valves can be open),
+                  this cylinder's IVC and EVO [deg, 0..720 cylinder frame] (per cylinder, so
+                  that in a transient each cylinder keeps the cam position it latched)
   kk[n_c, 2]      K, k of the K–k cascade (2-4)–(2-7) [J]
   acc[n_c, N_ACC] cycle accumulators (see A_* below)
   par[N_EP]       engine scalars (see E_* below)
-  valve tables    th_tab [deg, 0..720 cylinder frame], cda tables [m²]: intake in/out,
-                  exhaust in/out (in = into the cylinder)
+  valve tables    th_tab [deg, 0..720 cylinder frame], cda tables [n_c, n_tab] [m²], one row
+                  per cylinder: intake in/out, exhaust in/out (in = into the cylinder)
+
+Engine speed is ``par[E_RPM]``, constant within one call; the transient plant
+(:mod:`enginecal.sim.transient`) changes it between calls (at every cylinder event).
 """
 
 from __future__ import annotations
@@ -47,7 +52,7 @@ from enginecal.sim.gasdyn import _r_cv, advance_packed, max_time_step_packed
     E_A_PISTON,
     E_DECK,
     E_CBETA,
-    E_IVC720,
+    E_IVC720,  # default IVC/EVO of the point (the per-cylinder ones are in cyl_f[:, 2:4])
     E_EVO720,
     E_DTH_TAB,
     E_N_TAB,
@@ -77,14 +82,14 @@ N_GACC = 6
 
 
 @njit(cache=True)
-def _interp_tab(th_c, par, tab):
+def _interp_tab(th_c, par, tab, c):
     x = th_c / par[E_DTH_TAB]
     i = int(x)
     n = int(par[E_N_TAB])
     if i >= n - 1:
         i = n - 2
     w = x - i
-    return (1.0 - w) * tab[i] + w * tab[i + 1]
+    return (1.0 - w) * tab[c, i] + w * tab[c, i + 1]
 
 
 @njit(cache=True)
@@ -106,10 +111,10 @@ def _cylinder_updates(theta_deg, dt_s, par, gas, cyl_i, cyl_f, kk, acc, th_tab, 
             continue
         th_c = (theta_deg - cyl_f[c, 0]) % 720.0
         # intake connection is pipe→volume(cylinder): "in" = into the volume
-        bc_cda_in[ci] = _interp_tab(th_c, par, cda_int_in)
-        bc_cda_out[ci] = _interp_tab(th_c, par, cda_int_out)
-        bc_cda_in[ce] = _interp_tab(th_c, par, cda_exh_in)
-        bc_cda_out[ce] = _interp_tab(th_c, par, cda_exh_out)
+        bc_cda_in[ci] = _interp_tab(th_c, par, cda_int_in, c)
+        bc_cda_out[ci] = _interp_tab(th_c, par, cda_int_out, c)
+        bc_cda_in[ce] = _interp_tab(th_c, par, cda_exh_in, c)
+        bc_cda_out[ce] = _interp_tab(th_c, par, cda_exh_out, c)
         th = math.radians(th_c)
         v = cylinder_volume_m3(th, par[E_BORE], par[E_STROKE], par[E_ROD], par[E_CR])
         dvdt = cylinder_dvdtheta_m3_per_rad(th, par[E_BORE], par[E_STROKE], par[E_ROD],
@@ -221,7 +226,7 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
         # so that the trapped state never depends on where the CFL steps happen to fall
         for c in range(n_c):
             a0 = (theta_deg - cyl_f[c, 0]) % 720.0
-            ev = par[E_IVC720] if cyl_f[c, 1] > 0.5 else par[E_EVO720]
+            ev = cyl_f[c, 2] if cyl_f[c, 1] > 0.5 else cyl_f[c, 3]
             d_ev = (ev - a0) % 720.0
             if 1e-9 < d_ev < dt * omega_deg:
                 dt = d_ev / omega_deg * (1.0 + 1e-12)
@@ -271,10 +276,10 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
             a0 = (th_old - cyl_f[c, 0]) % 720.0
             a1 = a0 + (theta_deg - th_old)
             if cyl_f[c, 1] > 0.5:
-                ev = par[E_IVC720]
+                ev = cyl_f[c, 2]
                 if a0 < ev <= a1 or a0 < ev + 720.0 <= a1:
                     return theta_deg, 2 * c
             else:
-                ev = par[E_EVO720]
+                ev = cyl_f[c, 3]
                 if a0 < ev <= a1 or a0 < ev + 720.0 <= a1:
                     return theta_deg, 2 * c + 1

@@ -42,7 +42,7 @@ from enginecal.sim.cylinder import (
 )
 from enginecal.sim.gasdyn import NetworkBuilder, NetworkState, _r_cv
 from enginecal.sim.operating_point import OperatingPoint
-from enginecal.sim.valvetrain import effective_area_curve_m2, lift_curve_m
+from enginecal.sim.valvetrain import effective_area_tables_m2
 
 R_AIR_J_PER_KG_K = 287.05  # dry air (M = 28.965 g/mol) for the volumetric-efficiency reference
 
@@ -177,19 +177,29 @@ class Engine:
         return int(self.network.n_cells)
 
     # ------------------------------------------------------------------ set-up of a point
+    VALVE_TABLE_POINTS = 3601
+    """Points of the per-cylinder valve-area tables over 0..720° (0.2° apart)."""
+
     def _valve_tables(self, icl: float, ecl: float):
-        n = 3601
-        th = np.linspace(0.0, 720.0, n)
+        """θ table [deg] and the (n_c, n) C_D·A tables [m²] (intake in/out, exhaust in/out),
+        every cylinder at the same cams."""
+        th = np.linspace(0.0, 720.0, self.VALVE_TABLE_POINTS)
+        n_c = self.spec.geometry.n_cylinders
+        tabs = tuple(np.empty((n_c, th.size)) for _ in range(4))
+        for c in range(n_c):
+            self.set_cylinder_cams(tabs, th, c, icl=icl, ecl=ecl)
+        return (th, *tabs)
+
+    def set_cylinder_cams(self, tables, th_tab: np.ndarray, c: int, icl: float | None = None,
+                          ecl: float | None = None) -> None:
+        """Rewrite cylinder ``c``'s rows of the valve-area ``tables`` (intake in/out, exhaust
+        in/out) for an intake (``icl`` [deg ATDC]) and/or exhaust (``ecl`` [deg BTDC]) cam
+        position, in place."""
         iv, ev = self.spec.valves.intake, self.spec.valves.exhaust
-        l_i = lift_curve_m(iv, th, 360.0 + icl)
-        l_e = lift_curve_m(ev, th, 360.0 - ecl)
-        return (
-            th,
-            effective_area_curve_m2(iv, l_i, "in"),
-            effective_area_curve_m2(iv, l_i, "out"),
-            effective_area_curve_m2(ev, l_e, "in"),
-            effective_area_curve_m2(ev, l_e, "out"),
-        )
+        if icl is not None:
+            effective_area_tables_m2(iv, th_tab, 360.0 + icl, tables[0][c], tables[1][c])
+        if ecl is not None:
+            effective_area_tables_m2(ev, th_tab, 360.0 - ecl, tables[2][c], tables[3][c])
 
     def _apply_point(self, state: NetworkState, op: OperatingPoint) -> None:
         it = self.spec.intake
@@ -260,6 +270,78 @@ class Engine:
             m = p * state.vol_v[j] / (r_m * t_cyl)
             state.vol[j] = (m, m * cv_m * t_cyl, m * y)
 
+    def _kernel_params(self, rpm: float, ivc720: float, evo720: float) -> np.ndarray:
+        """Engine scalars of the numba kernel (``_engine_kernel.E_*``) at a speed [rev/min] and
+        default IVC / EVO [deg, cylinder frame 0..720]; the fixed step is unset (0)."""
+        spec = self.spec
+        g = spec.geometry
+        opt = self.options
+        ht = spec.heat_transfer
+        heads, _l, piston = self.cylinder.chamber.surface_areas_m2(0.0)
+        par = np.zeros(EK.N_EP)
+        par[EK.E_BORE] = g.bore_m
+        par[EK.E_STROKE] = g.stroke_m
+        par[EK.E_ROD] = g.conrod_m
+        par[EK.E_CR] = g.compression_ratio
+        par[EK.E_RPM] = rpm
+        par[EK.E_WO_C1] = ht.woschni_c1
+        par[EK.E_WO_TEXP] = ht.woschni_t_exponent
+        par[EK.E_WO_C2GE] = ht.woschni_c2_exchange
+        par[EK.E_T_WALL] = (heads * ht.wall_temperature_head_k
+                            + piston * ht.wall_temperature_piston_k) / (heads + piston)
+        par[EK.E_A_HEAD] = heads
+        par[EK.E_A_PISTON] = piston
+        par[EK.E_DECK] = self.cylinder.chamber.deck_clearance_m
+        par[EK.E_CBETA] = spec.combustion.c_beta
+        par[EK.E_IVC720] = ivc720
+        par[EK.E_EVO720] = evo720
+        par[EK.E_DTH_TAB] = 720.0 / (self.VALVE_TABLE_POINTS - 1)
+        par[EK.E_N_TAB] = self.VALVE_TABLE_POINTS
+        par[EK.E_CFL] = opt.cfl
+        par[EK.E_PLENUM_VOL] = self._plenum
+        par[EK.E_CMV_PIPE_CELL] = self._cmv_cell
+        par[EK.E_EXH_FACE] = self._exh_face
+        return par
+
+    def _close_cylinder(self, state: NetworkState, kk: np.ndarray, c: int, ivc720: float,
+                        rpm: float, spark_btdc: float, cmv: str, ecl_btdc: float, phi: float):
+        """IVC of cylinder ``c``: its trapped state starts the two-zone closed cycle (to the EVO
+        of ``ecl_btdc``); the cylinder leaves the network. Returns (IVCState, result, mass)."""
+        gas = self.network.gas
+        j = self._cyl_vols[c]
+        m, u_int, m_b = state.vol[j]
+        y = m_b / m
+        r, cv = _r_cv(gas, y)
+        t_k = u_int / (m * cv)
+        p = m * r * t_k / state.vol_v[j]
+        x_res = float(min(max(y, 0.0), 0.59))
+        ivc_state = IVCState(
+            p_pa=p, t_k=t_k, residual_fraction=x_res, phi=phi,
+            mean_flow_velocity_m_per_s=math.sqrt(2.0 * max(kk[c, 0], 0.0) / m),
+            turbulence_intensity_m_per_s=math.sqrt(2.0 * kk[c, 1] / (3.0 * m)),
+            theta_deg=ivc720 - 720.0,
+        )
+        res = self.cylinder.run(ivc_state, rpm, spark_btdc, cmv, ecl_btdc,
+                                self.closed_cycle_options)
+        state.vol_active[j] = False
+        return ivc_state, res, m
+
+    def _reopen_cylinder(self, state: NetworkState, kk: np.ndarray, c: int, pending_c: tuple,
+                         evo_deg_c: float) -> None:
+        """EVO of cylinder ``c``: it re-enters the network with its closed cycle's end state
+        (``pending_c`` from :func:`_pending_from`) at the EVO angle that cycle ended at."""
+        g = self.spec.geometry
+        j = self._cyl_vols[c]
+        m, p_end, y_end, up_end = pending_c
+        v = cylinder_volume_m3(math.radians(evo_deg_c), g.bore_m, g.stroke_m, g.conrod_m,
+                               g.compression_ratio)
+        r, cv = _r_cv(self.network.gas, y_end)
+        t_k = p_end * v / (m * r)
+        state.vol[j] = (m, m * cv * t_k, m * y_end)
+        state.vol_v[j] = v
+        state.vol_active[j] = True
+        kk[c] = (0.0, 1.5 * m * up_end**2)
+
     # ------------------------------------------------------------------ simulation
     def simulate(self, op: OperatingPoint, warm_start: dict | None = None,
                  record_traces: bool = False) -> EngineSolution:
@@ -278,39 +360,17 @@ class Engine:
         th_tab, ci_in, ci_out, ce_in, ce_out = self._valve_tables(icl, ecl)
         ivc = ivc_deg(spec, icl) + 720.0  # cylinder frame 0..720
         evo = evo_deg(spec, ecl)
-        ht = spec.heat_transfer
-        heads, _l, piston = self.cylinder.chamber.surface_areas_m2(0.0)
-        par = np.zeros(EK.N_EP)
-        par[EK.E_BORE] = g.bore_m
-        par[EK.E_STROKE] = g.stroke_m
-        par[EK.E_ROD] = g.conrod_m
-        par[EK.E_CR] = g.compression_ratio
-        par[EK.E_RPM] = op.rpm
-        par[EK.E_WO_C1] = ht.woschni_c1
-        par[EK.E_WO_TEXP] = ht.woschni_t_exponent
-        par[EK.E_WO_C2GE] = ht.woschni_c2_exchange
-        par[EK.E_T_WALL] = (heads * ht.wall_temperature_head_k
-                            + piston * ht.wall_temperature_piston_k) / (heads + piston)
-        par[EK.E_A_HEAD] = heads
-        par[EK.E_A_PISTON] = piston
-        par[EK.E_DECK] = self.cylinder.chamber.deck_clearance_m
-        par[EK.E_CBETA] = spec.combustion.c_beta
-        par[EK.E_IVC720] = ivc
-        par[EK.E_EVO720] = evo
-        par[EK.E_DTH_TAB] = th_tab[1] - th_tab[0]
-        par[EK.E_N_TAB] = th_tab.size
-        par[EK.E_CFL] = opt.cfl
-        par[EK.E_PLENUM_VOL] = self._plenum
-        par[EK.E_CMV_PIPE_CELL] = self._cmv_cell
-        par[EK.E_EXH_FACE] = self._exh_face
+        par = self._kernel_params(op.rpm, ivc, evo)
 
         n_c = g.n_cylinders
         tdc = np.array(g.firing_tdc_deg, dtype=float)
         cyl_i = np.zeros((n_c, 3), dtype=np.int64)
-        cyl_f = np.zeros((n_c, 2))
+        cyl_f = np.zeros((n_c, 4))
         for c in range(n_c):
             cyl_i[c] = (self._cyl_vols[c], self._c_int[c], self._c_exh[c])
             cyl_f[c, 0] = tdc[c]
+            cyl_f[c, 2] = ivc
+            cyl_f[c, 3] = evo
 
         if warm_start is not None:
             state = NetworkState.from_arrays(warm_start["network"])
@@ -348,7 +408,6 @@ class Engine:
                     pending[c] = _pending_from(res, m, 0.1)
 
         net_args = self.network.kernel_args()
-        gas = self.network.gas
         history: list[CycleRecord] = []
         rec_theta = np.zeros(1)
         rec_p = np.zeros((1, 4 * n_c + 1))
@@ -378,36 +437,14 @@ class Engine:
                 if ev < 0:
                     break
                 c, kind = divmod(ev, 2)
-                j = self._cyl_vols[c]
                 if kind == 0:  # IVC: trapped state → closed cycle
-                    m, u_int, m_b = state.vol[j]
-                    y = m_b / m
-                    r, cv = _r_cv(gas, y)
-                    t_k = u_int / (m * cv)
-                    p = m * r * t_k / state.vol_v[j]
-                    x_res = float(min(max(y, 0.0), 0.59))
-                    ivc_state = IVCState(
-                        p_pa=p, t_k=t_k, residual_fraction=x_res, phi=op.phi,
-                        mean_flow_velocity_m_per_s=math.sqrt(2.0 * max(kk[c, 0], 0.0) / m),
-                        turbulence_intensity_m_per_s=math.sqrt(2.0 * kk[c, 1] / (3.0 * m)),
-                        theta_deg=ivc - 720.0,
-                    )
-                    res = self.cylinder.run(ivc_state, op.rpm, float(op.spark_btdc), op.cmv,
-                                            ecl, self.closed_cycle_options)
-                    pending[c] = _pending_from(res, m, x_res)
-                    closed_this[c] = (ivc_state, res, m)
-                    state.vol_active[j] = False
+                    closed_this[c] = self._close_cylinder(
+                        state, kk, c, ivc, op.rpm, float(op.spark_btdc), op.cmv, ecl, op.phi)
+                    ivc_state, res, m = closed_this[c]
+                    pending[c] = _pending_from(res, m, ivc_state.residual_fraction)
                     cyl_f[c, 1] = 0.0
                 else:  # EVO: re-open with the closed cycle's end state
-                    m, p_end, y_end, up_end = pending.pop(c)
-                    v = cylinder_volume_m3(math.radians(evo), g.bore_m, g.stroke_m, g.conrod_m,
-                                           g.compression_ratio)
-                    r, cv = _r_cv(gas, y_end)
-                    t_k = p_end * v / (m * r)
-                    state.vol[j] = (m, m * cv * t_k, m * y_end)
-                    state.vol_v[j] = v
-                    state.vol_active[j] = True
-                    kk[c] = (0.0, 1.5 * m * up_end**2)
+                    self._reopen_cylinder(state, kk, c, pending.pop(c), evo)
                     cyl_f[c, 1] = 1.0
             cycles = n + 1
             if par[EK.E_DT_FIXED] <= 0.0:
@@ -432,6 +469,8 @@ class Engine:
             "kk": kk.copy(),
             "pending": dict(pending),
             "theta_deg": theta,
+            "dt_fixed_s": float(par[EK.E_DT_FIXED]),  # the fixed step the last cycles ran on
+            "acc": acc.copy(),  # per-cylinder accumulators of the last cycle (EK.A_*)
         }
         sol = EngineSolution(outputs=outputs, history=history, warm_start=warm,
                              closed_cycles=[last_closed[c] for c in sorted(last_closed)])

@@ -7,6 +7,7 @@ Angles are crank angles [deg] with θ = 0 at firing TDC; the gas-exchange TDC is
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from enginecal.physics.valves import (
     valve_effective_area_m2,
@@ -65,3 +66,51 @@ def effective_area_curve_m2(valve, lift_m: np.ndarray, direction: str = "in") ->
     return np.array(
         [valve_effective_area_m2(x, valve.diameter_m, float(valve.count), ld, cd) for x in lift_m]
     )
+
+
+@njit(cache=True)
+def _area_tables_poly(theta_deg, centreline_abs_deg, duration_deg, max_lift_m, event_lift_m,
+                      diameter_m, count, ld, cd_in, cd_out, out_in, out_out):
+    for k in range(theta_deg.size):
+        x = valve_lift_m(theta_deg[k], centreline_abs_deg, duration_deg, max_lift_m,
+                         event_lift_m)
+        out_in[k] = valve_effective_area_m2(x, diameter_m, count, ld, cd_in)
+        out_out[k] = valve_effective_area_m2(x, diameter_m, count, ld, cd_out)
+
+
+@njit(cache=True)
+def _area_tables_table(theta_deg, centreline_abs_deg, table_deg, table_m, diameter_m, count, ld,
+                       cd_in, cd_out, out_in, out_out):
+    for k in range(theta_deg.size):
+        x = valve_lift_table_m(theta_deg[k], centreline_abs_deg, table_deg, table_m)
+        out_in[k] = valve_effective_area_m2(x, diameter_m, count, ld, cd_in)
+        out_out[k] = valve_effective_area_m2(x, diameter_m, count, ld, cd_out)
+
+
+def effective_area_tables_m2(valve, theta_deg, centreline_abs_deg: float,
+                             out_in: np.ndarray | None = None,
+                             out_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Effective flow areas C_D·A [m²] into and out of the cylinder at crank angles θ [deg].
+
+    The same values as :func:`effective_area_curve_m2` of :func:`lift_curve_m` (the same scalar
+    functions in the same order), compiled in one loop: a cam change during a transient rebuilds
+    a cylinder's table in well under a millisecond. ``out_in`` / ``out_out`` (same size as θ)
+    are filled in place when given.
+    """
+    th = np.ascontiguousarray(np.atleast_1d(np.asarray(theta_deg, dtype=float)))
+    a_in = np.empty_like(th) if out_in is None else out_in
+    a_out = np.empty_like(th) if out_out is None else out_out
+    ld = np.asarray(valve.cd_lift_over_d, dtype=float)
+    cd_in = np.asarray(valve.cd_in, dtype=float)
+    cd_out = np.asarray(valve.cd_out, dtype=float)
+    if valve.lift_profile == "table":
+        _area_tables_table(th, float(centreline_abs_deg),
+                           np.asarray(valve.lift_table_deg, dtype=float),
+                           np.asarray(valve.lift_table_m, dtype=float), float(valve.diameter_m),
+                           float(valve.count), ld, cd_in, cd_out, a_in, a_out)
+    else:
+        _area_tables_poly(th, float(centreline_abs_deg), float(valve.event_duration_deg),
+                          float(valve.max_lift_m), float(valve.event_lift_m),
+                          float(valve.diameter_m), float(valve.count), ld, cd_in, cd_out, a_in,
+                          a_out)
+    return a_in, a_out
