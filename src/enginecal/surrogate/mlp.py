@@ -473,7 +473,7 @@ def _rebuild(cls, state: dict, params: dict, source: str) -> MLPSurrogate:
     m.categories_ = {str(k): [str(x) for x in v] for k, v in state["categories"].items()}
     m.output_name_ = str(state["output"])
     m.structure_ = structure_string(n_in, h1, h2)
-    if str(state.get("structure", m.structure_)) != m.structure_:
+    if str(state["structure"]) != m.structure_:
         raise bad(f"{source}: structure", repr(state["structure"]),
                   f"{n_in} inputs and hidden {h1}, {h2} make {m.structure_}")
     arrays = {"x_lo": (n_in,), "x_hi": (n_in,), "weights": (net.n_parameters(n_in, h1, h2),)}
