@@ -39,6 +39,7 @@ __all__ = [
     "FORMATS",
     "PRESSURE_COLUMNS",
     "PRESSURE_UNITS",
+    "numeric_column",
     "read_pressure_file",
     "read_pressure_mdf",
     "read_pressure_table",
@@ -62,8 +63,8 @@ def _unit_scale(pressure_unit: str) -> float:
     return PRESSURE_UNITS[unit]
 
 
-def _numeric(values, field: str) -> np.ndarray:
-    """A column as float; text or other non-numbers give ``<field>: non-numeric value``."""
+def numeric_column(values, field: str) -> np.ndarray:
+    """A column as a float array; text or booleans give ``<field>: non-numeric value ...``."""
     a = np.asarray(values)
     if a.dtype.kind in "iuf":
         return a.astype(float).ravel()
@@ -101,9 +102,9 @@ def validate_pressure_data(cycle, crank_deg, pressure, *, pressure_field: str = 
     tuple of numpy.ndarray
         ``(cycle int64, crank_deg float, pressure float)``.
     """
-    cyc = _numeric(cycle, "cycle")
-    th = _numeric(crank_deg, "crank_deg")
-    p = _numeric(pressure, pressure_field)
+    cyc = numeric_column(cycle, "cycle")
+    th = numeric_column(crank_deg, "crank_deg")
+    p = numeric_column(pressure, pressure_field)
     if not (cyc.size == th.size == p.size):
         raise bad("cycle", f"{cyc.size}/{th.size}/{p.size} rows", "equal-length columns")
     if cyc.size == 0:

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from enginecal.cli._common import EngineOpt, json_scalar, print_point_table, text_value
+from enginecal.cli._common import (
+    EngineOpt,
+    check_out,
+    emit_json,
+    json_scalar,
+    kv_table,
+    print_point_table,
+)
 from enginecal.errors import bad
 
 __all__ = ["app"]
@@ -38,33 +42,34 @@ DEFAULT_RW_INDEX = 1.32
 DEFAULT_PEG_INDEX = 1.32
 
 _EPILOG = """
-Accepted files (CSV, Parquet or MDF4; one row = one sample):
-
+\b
+Accepted files: CSV, Parquet or MDF4, one row (sample) per crank angle:
   cycle          integer cycle number (rows of a cycle in crank order)
+  crank_deg      crank angle, deg: -360..360 or 0..720, increasing within a
+                 cycle (one wrap 719.5 -> 0 allowed), uniform step <= 1 deg;
+                 0 = firing TDC after subtracting --tdc-offset-deg (the
+                 recorded angle of firing TDC: 360 for a 0..720 record that
+                 starts at gas-exchange TDC)
+  pressure_kpa   cylinder pressure, kPa (or pressure_bar, bar; pressure_pa, Pa)
 
-  crank_deg      crank angle in deg, -360..360 or 0..720, increasing within a cycle
-                 (one wrap 719.5 -> 0 is allowed); 0 = firing TDC after subtracting
-                 --tdc-offset-deg (the recorded angle of firing TDC, e.g. 360 for a
-                 0..720 record that starts at gas-exchange TDC); uniform step <= 1 deg
+Other column or channel names: --cycle-channel, --crank-channel,
+--pressure-channel with --pressure-unit kPa|bar|Pa. A full cycle (720 deg)
+gives net IMEP and PMEP; a trace covering -180..180 deg gives gross IMEP only.
+Cycles with fewer samples than the others (a record cut short) are dropped and
+counted.
 
-  pressure_kpa   cylinder pressure in kPa; or pressure_bar (bar) or pressure_pa (Pa)
+Geometry of your engine: --bore-mm, --stroke-mm, --rod-mm, --compression-ratio,
+or --geometry FILE.toml holding bore_mm, stroke_mm, rod_mm, compression_ratio
+(options override the file), or --engine ENGINE.toml. With none of them the
+bundled engine's geometry is used, and a warning says so.
 
-Other column / channel names: --cycle-channel, --crank-channel, --pressure-channel
-with --pressure-unit kPa|bar|Pa. A full cycle (720 deg) gives net IMEP and PMEP; a
-trace covering -180..180 deg gives gross IMEP only. Cycles with fewer samples than
-the others (a record cut short) are dropped and counted.
-
-Geometry of YOUR engine: --bore-mm, --stroke-mm, --rod-mm, --compression-ratio, or
---geometry FILE.toml with the four keys bore_mm, stroke_mm, rod_mm, compression_ratio
-(options override the file), or --engine ENGINE.toml. With none of them the bundled
-engine's geometry is used and a warning says so.
-
-Example (single-cylinder engine, 0..720 deg record, firing TDC at 360 deg):
-
-  enginecal analyze cell.csv --bore-mm 79.5 --stroke-mm 95.5 --rod-mm 159
-  --compression-ratio 11 --tdc-offset-deg 360 --spark-btdc 22 --peg polytropic --json
-
-CSV header of such a file:  cycle,crank_deg,pressure_bar
+\b
+Example: a single-cylinder engine, 0..720 deg record, firing TDC at 360 deg:
+  $ head -2 cell.csv
+  cycle,crank_deg,pressure_bar
+  1,0.0,1.013
+  $ enginecal analyze cell.csv --bore-mm 79.5 --stroke-mm 95.5 --rod-mm 159 \\
+      --compression-ratio 11 --tdc-offset-deg 360 --spark-btdc 22 --json
 """
 
 
@@ -162,7 +167,7 @@ def analyze(
     from enginecal.analysis.geometry import resolve_geometry
     from enginecal.analysis.io import read_pressure_file
     from enginecal.analysis.pressure import analyze_cycles
-    from enginecal.io import check_output_path, json_safe, write_json
+    from enginecal.io import json_safe, write_json
 
     # every option is checked before any file is read
     peg_key = peg.strip().lower()
@@ -174,8 +179,7 @@ def analyze(
         _checked(name, value)
     if peg_key == "map" and map_kpa is None:
         raise bad("map_kpa", "missing", "a manifold pressure in kPa is needed for --peg map")
-    if out is not None:
-        check_output_path(out, "out", inputs=[file, geometry, engine], suffixes=[".json"])
+    check_out(out, "out", inputs=[file, geometry, engine], suffixes=[".json"])
     geo, info = resolve_geometry(bore_mm=bore_mm, stroke_mm=stroke_mm, rod_mm=rod_mm,
                                  compression_ratio=compression_ratio, geometry_file=geometry,
                                  engine_file=engine)
@@ -219,16 +223,13 @@ def analyze(
     for w in warnings:
         typer.echo(f"warning: {w['message']}", err=True)
     if as_json:
-        typer.echo(json.dumps(body, indent=2))
+        emit_json(body)
         return
     src = info.source + (f" {info.path}" if info.path else "") + (
         f" ({info.engine})" if info.engine else "")
-    table = Table(title=f"{file.name}: {summary['cycles']} cycles; geometry: {src}")
-    table.add_column("summary")
-    table.add_column("value", justify="right")
-    for k, v in summary.items():
-        table.add_row(k, text_value(v))
-    Console().print(table)
+    kv_table(f"{file.name}: {summary['cycles']} cycles; geometry: {src}",
+             [(k, ", ".join(map(str, v)) if isinstance(v, list) else v)
+              for k, v in summary.items()], headers=("summary", "value"))
     shown = cycles if len(cycles) <= 6 else [*cycles[:3], *cycles[-3:]]
     title = "cycles" if len(cycles) <= 6 else "first and last cycles"
     print_point_table(title, shown, _ANALYZE_CYCLE_KEYS)

@@ -2,28 +2,48 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
 from enginecal.cli._common import (
     CmvOpt,
     EclOpt,
     EngineOpt,
     IclOpt,
+    check_out,
+    emit_json,
     json_scalar,
+    kv_table,
+    load_spec,
     print_point_table,
-    text_value,
 )
-from enginecal.engines.spec import load_engine
+from enginecal.errors import bad
 
 __all__ = ["app"]
 
 app = typer.Typer()
+
+RANGES = {
+    "rpm": (300.0, 10000.0, "rev/min"),
+    "spark_btdc": (-30.0, 70.0, "deg BTDC"),
+    "p_ivc_kpa": (10.0, 400.0, "kPa"),
+    "t_ivc_k": (250.0, 600.0, "K"),
+    "residual_fraction": (0.0, 0.5, ""),
+}
+"""Accepted ranges of the operating-point options (checked before the engine is built)."""
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def _check_ranges(**values: float) -> None:
+    import math
+
+    for name, v in values.items():
+        lo, hi, unit = RANGES[name]
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise bad(name, f"{v:g}", f"a finite number from {lo:g} to {hi:g}"
+                      + (f" {unit}" if unit else ""))
 
 
 @app.command("fit-combustion")
@@ -49,7 +69,8 @@ def fit_combustion_cmd(
                            "(C_β on the unblocked, then C_M on the blocked measurement).")
     ] = False,
     figure: Annotated[
-        Path | None, typer.Option("--figure", help="With --sequential: Fig. 2-16-style PNG.")
+        Path | None, typer.Option("--figure", help="With --sequential: Fig. 2-16-style figure "
+                                  "(.png, .pdf or .svg; its folder must exist).")
     ] = None,
     engine: EngineOpt = None,
     icl_atdc: IclOpt = None,
@@ -61,7 +82,14 @@ def fit_combustion_cmd(
     One MFB curve determines only the turbulence at spark, i.e. the product C_M·u'₀(C_β): an
     unblocked measurement fits C_β (C_M = 1), a blocked one C_M (C_β from the spec), and an
     unblocked plus a blocked one fit both, as in the dissertation's sequential procedure.
+
+    Files (CSV or Parquet): columns crank_deg (deg ATDC firing) and mfb (0..1), or one
+    cycle of pressure_kpa / pressure_bar / pressure_pa (converted by heat release).
+
+    Example: enginecal fit-combustion --mfb unblocked.csv --mfb-blocked blocked.csv
+    --rpm 2000 --spark-btdc 25 --p-ivc-kpa 50 --sequential --figure work/fit.png
     """
+    from enginecal.io import check_input_file
     from enginecal.sim.combustion_fit import (
         CombustionFitProblem,
         fit_combustion,
@@ -70,22 +98,36 @@ def fit_combustion_cmd(
         sequential_calibration,
     )
 
-    spec = load_engine(engine)
+    # every check before any work: options, then files, then the engine
     if cmv not in ("unblocked", "blocked"):
         raise ValueError(f"cmv: {cmv!r}: must be 'unblocked' or 'blocked'")
+    _check_ranges(rpm=rpm, spark_btdc=spark_btdc, p_ivc_kpa=p_ivc_kpa, t_ivc_k=t_ivc_k,
+                  residual_fraction=residual_fraction)
+    if sequential and mfb_blocked is None:
+        raise ValueError("sequential: set: needs --mfb-blocked (an unblocked and a blocked "
+                         "measurement)")
+    if figure is not None and not sequential:
+        raise bad("figure", str(figure), "needs --sequential (the figure shows its sweeps)")
+    check_input_file(mfb, "mfb")
+    if mfb_blocked is not None:
+        check_input_file(mfb_blocked, "mfb_blocked")
+    check_out(figure, "figure", inputs=[mfb, mfb_blocked, engine], suffixes=FIGURE_SUFFIXES)
+    measured = read_mfb_file(mfb, "mfb")
+    measured_blocked = None if mfb_blocked is None else read_mfb_file(mfb_blocked,
+                                                                      "mfb_blocked")
+    spec = load_spec(engine)
     common = dict(spec=spec, rpm=rpm, spark_btdc=spark_btdc, p_ivc_pa=p_ivc_kpa * 1e3,
                   t_ivc_k=t_ivc_k, residual_fraction=residual_fraction, icl_atdc=icl_atdc,
                   ecl_btdc=ecl_btdc)
     if mfb_blocked is not None:
         problems = [
-            CombustionFitProblem(cmv="unblocked", label=str(mfb), **common, **read_mfb_file(mfb)),
+            CombustionFitProblem(cmv="unblocked", label=str(mfb), **common, **measured),
             CombustionFitProblem(cmv="blocked", label=str(mfb_blocked), **common,
-                                 **read_mfb_file(mfb_blocked)),
+                                 **measured_blocked),
         ]
         fit = ("c_m", "c_beta")
     else:
-        problems = [CombustionFitProblem(cmv=cmv, label=str(mfb), **common,
-                                         **read_mfb_file(mfb))]
+        problems = [CombustionFitProblem(cmv=cmv, label=str(mfb), **common, **measured)]
         fit = ("c_m",) if cmv == "blocked" else ("c_beta",)
     res = fit_combustion(problems if len(problems) > 1 else problems[0], fit=fit)
     out = {
@@ -98,9 +140,6 @@ def fit_combustion_cmd(
         "evaluations": int(res.n_evaluations),
     }
     if sequential:
-        if mfb_blocked is None:
-            raise ValueError("sequential: set: needs --mfb-blocked (an unblocked and a blocked "
-                             "measurement)")
         seq = sequential_calibration(problems[0], problems[1])
         out["sequential"] = {
             "c_beta": float(seq["c_beta"]), "c_m": float(seq["c_m"]),
@@ -112,16 +151,12 @@ def fit_combustion_cmd(
             plot_calibration(seq, figure)
             out["sequential"]["figure"] = str(figure)
     if as_json:
-        typer.echo(json.dumps(out, indent=2))
+        emit_json(out)
         return
     if sequential:
         for name in ("c_beta_table", "c_m_table"):
             rows = out["sequential"][name]
             print_point_table(f"sequential calibration: {name}", rows, list(rows[0]))
-    table = Table(title=f"{spec.name}: combustion-model fit ({', '.join(fit)})")
-    table.add_column("quantity")
-    table.add_column("value", justify="right")
-    for k, v in out.items():
-        if k != "sequential":
-            table.add_row(k, text_value(", ".join(v) if isinstance(v, list) else v))
-    Console().print(table)
+    kv_table(f"{spec.name}: combustion-model fit ({', '.join(fit)})",
+             [(k, ", ".join(v) if isinstance(v, list) else v) for k, v in out.items()
+              if k != "sequential"])

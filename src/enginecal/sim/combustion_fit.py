@@ -35,8 +35,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
+from enginecal.analysis.io import numeric_column
 from enginecal.analysis.pressure import CylinderGeometry, analyze_cycle
 from enginecal.engines.spec import EngineSpec
+from enginecal.errors import bad
+from enginecal.io import atomic_write, read_table
 from enginecal.sim.cylinder import ClosedCylinder, IVCState, crossing_angle
 
 FIT_PARAMETERS = ("c_m", "c_beta")
@@ -49,10 +52,6 @@ PLUG_GRID_MM = 0.1
 C_M_GRID = (1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 C_BETA_GRID = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0)
 _CACHE_SIZE = 48
-
-
-def _bad(name: str, value, allowed: str) -> ValueError:
-    return ValueError(f"{name}: {value}: {allowed}")
 
 
 # --------------------------------------------------------------------------- problem
@@ -86,48 +85,48 @@ class CombustionFitProblem:
 
     def __post_init__(self) -> None:
         if self.cmv not in ("unblocked", "blocked"):
-            raise _bad("cmv", repr(self.cmv), "'unblocked' or 'blocked'")
+            raise bad("cmv", repr(self.cmv), "'unblocked' or 'blocked'")
         for name in ("rpm", "p_ivc_pa", "t_ivc_k"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise _bad(name, v, "a finite number > 0")
+                raise bad(name, v, "a finite number > 0")
         if not (isinstance(self.spark_btdc, int | float) and math.isfinite(self.spark_btdc)):
-            raise _bad("spark_btdc", self.spark_btdc, "a finite spark advance [deg BTDC]")
+            raise bad("spark_btdc", self.spark_btdc, "a finite spark advance [deg BTDC]")
         if (self.mfb is None) == (self.p_pa is None):
-            raise _bad("mfb", "both or neither of mfb/p_pa", "exactly one of mfb or p_pa")
+            raise bad("mfb", "both or neither of mfb/p_pa", "exactly one of mfb or p_pa")
         theta = np.asarray(self.theta_deg, dtype=float).ravel()
         if not np.all(np.isfinite(theta)):
-            raise _bad("theta_deg", "non-finite value", "finite crank angles [deg ATDC]")
+            raise bad("theta_deg", "non-finite value", "finite crank angles [deg ATDC]")
         self.theta_deg = theta
         if self.mfb is not None:
             x = np.asarray(self.mfb, dtype=float).ravel()
             if x.size != theta.size:
-                raise _bad("mfb", f"{x.size} samples", f"same length as theta_deg ({theta.size})")
+                raise bad("mfb", f"{x.size} samples", f"same length as theta_deg ({theta.size})")
             if theta.size < 5:
-                raise _bad("theta_deg", f"{theta.size} samples", "at least 5 samples")
+                raise bad("theta_deg", f"{theta.size} samples", "at least 5 samples")
             if not np.all(np.diff(theta) > 0):
-                raise _bad("theta_deg", "not increasing", "strictly increasing crank angles")
+                raise bad("theta_deg", "not increasing", "strictly increasing crank angles")
             if not np.all(np.isfinite(x)):
-                raise _bad("mfb", "non-finite value", "finite mass fractions")
+                raise bad("mfb", "non-finite value", "finite mass fractions")
             lo, hi = float(x.min()), float(x.max())
             if lo < -MFB_TOLERANCE or hi > 1.0 + MFB_TOLERANCE:
-                raise _bad("mfb", f"range {lo:g}..{hi:g}",
+                raise bad("mfb", f"range {lo:g}..{hi:g}",
                            f"values within 0..1 (±{MFB_TOLERANCE:g} noise), not percent")
             self.mfb = x
             self._measured = (theta, x)
         else:
             p = np.asarray(self.p_pa, dtype=float).ravel()
             if p.size != theta.size:
-                raise _bad("p_pa", f"{p.size} samples", f"same length as theta_deg ({theta.size})")
+                raise bad("p_pa", f"{p.size} samples", f"same length as theta_deg ({theta.size})")
             self.p_pa = p
             tw, xw = _heat_release_mfb(theta, p, self.spec, self.spark_btdc)
             if tw.size < 5:
-                raise _bad("p_pa", "no combustion window",
+                raise bad("p_pa", "no combustion window",
                            "a trace covering spark to 100 deg ATDC with a heat release")
             self._measured = (tw, xw)
         ok = (self._measured[1] >= MFB_FIT_RANGE[0]) & (self._measured[1] <= MFB_FIT_RANGE[1])
         if np.count_nonzero(ok) < 3:
-            raise _bad("mfb", f"{np.count_nonzero(ok)} samples within 2..98 %",
+            raise bad("mfb", f"{np.count_nonzero(ok)} samples within 2..98 %",
                        "at least 3 samples between MFB 0.02 and 0.98")
 
     @property
@@ -149,7 +148,8 @@ class CombustionFitProblem:
 
 
 def _heat_release_mfb(theta, p, spec, spark_btdc) -> tuple[np.ndarray, np.ndarray]:
-    r = analyze_cycle(theta, p, CylinderGeometry.from_spec(spec), spark_deg=-float(spark_btdc))
+    r = analyze_cycle(theta, p, CylinderGeometry.from_spec(spec), spark_deg=-float(spark_btdc),
+                      motored_pressure_ratio=None)
     tw, xw = np.asarray(r["window_theta_deg"]), np.asarray(r["mfb_hr"])
     good = np.isfinite(xw)
     return tw[good], xw[good]
@@ -319,10 +319,10 @@ def _point(model: _Model, c_m, c_beta, offset_mm=0.0) -> tuple[PointFit, np.ndar
 def _as_problems(problem) -> list[CombustionFitProblem]:
     probs = [problem] if isinstance(problem, CombustionFitProblem) else list(problem)
     if not probs:
-        raise _bad("problem", "[]", "a CombustionFitProblem or a non-empty list of them")
+        raise bad("problem", "[]", "a CombustionFitProblem or a non-empty list of them")
     for p in probs:
         if not isinstance(p, CombustionFitProblem):
-            raise _bad("problem", type(p).__name__, "a CombustionFitProblem or a list of them")
+            raise bad("problem", type(p).__name__, "a CombustionFitProblem or a list of them")
     return probs
 
 
@@ -351,18 +351,18 @@ def fit_combustion(
     probs = _as_problems(problem)
     names = [fit] if isinstance(fit, str) else list(fit)
     if not names and not plug_offset:
-        raise _bad("fit", "()", "one or more of c_m, c_beta (or plug_offset=True)")
+        raise bad("fit", "()", "one or more of c_m, c_beta (or plug_offset=True)")
     for n in names:
         if n not in FIT_PARAMETERS:
-            raise _bad("fit", repr(n), "one or more of c_m, c_beta")
+            raise bad("fit", repr(n), "one or more of c_m, c_beta")
     if len(set(names)) != len(names):
-        raise _bad("fit", tuple(names), "each parameter at most once")
+        raise bad("fit", tuple(names), "each parameter at most once")
     any_blocked = any(p.cmv == "blocked" for p in probs)
     if "c_m" in names and "c_beta" in names and not (
         any_blocked and any(p.cmv == "unblocked" for p in probs)
     ):
         cmvs = "/".join(sorted({p.cmv for p in probs}))
-        raise _bad("fit", f"c_m and c_beta on {cmvs} points only",
+        raise bad("fit", f"c_m and c_beta on {cmvs} points only",
                    "an unblocked and a blocked CMV point (one curve fixes only C_M·u'0(C_β))")
     if plug_offset:
         names.append(PLUG_PARAMETER)
@@ -372,26 +372,26 @@ def fit_combustion(
     elif isinstance(x0, Mapping):
         for k in x0:
             if k not in names:
-                raise _bad("x0", repr(k), f"a fitted parameter: {', '.join(names)}")
+                raise bad("x0", repr(k), f"a fitted parameter: {', '.join(names)}")
         start = [float(x0.get(n, defaults[n])) for n in names]
     else:
         start = [float(v) for v in x0]
         if len(start) != len(names):
-            raise _bad("x0", f"{len(start)} values", f"{len(names)} ({', '.join(names)})")
+            raise bad("x0", f"{len(start)} values", f"{len(names)} ({', '.join(names)})")
     bnd = dict(DEFAULT_BOUNDS)
     for k, v in (bounds or {}).items():
         if k not in names:
-            raise _bad("bounds", repr(k), f"a fitted parameter: {', '.join(names)}")
+            raise bad("bounds", repr(k), f"a fitted parameter: {', '.join(names)}")
         lo, hi = (float(b) for b in v)
         if not lo < hi:
-            raise _bad("bounds", f"{k} ({lo:g}, {hi:g})", "lo < hi")
+            raise bad("bounds", f"{k} ({lo:g}, {hi:g})", "lo < hi")
         bnd[k] = (lo, hi)
     lo = np.array([bnd[n][0] for n in names])
     hi = np.array([bnd[n][1] for n in names])
     x_start = np.array(start)
     for n, v, a, b in zip(names, x_start, lo, hi, strict=True):
         if not (math.isfinite(v) and a <= v <= b):
-            raise _bad("x0", f"{n}={v:g}", f"within the bounds {a:g}..{b:g}")
+            raise bad("x0", f"{n}={v:g}", f"within the bounds {a:g}..{b:g}")
 
     models = [_Model(p) for p in probs]
 
@@ -439,7 +439,7 @@ def _sweep(model: _Model, name: str, grid, fixed: dict[str, float], spark_btdc: 
 def _check_grid(name, grid) -> tuple[float, ...]:
     g = tuple(float(v) for v in grid)
     if not g or not all(math.isfinite(v) and v > 0 for v in g):
-        raise _bad(name, grid, "a non-empty sequence of finite values > 0")
+        raise bad(name, grid, "a non-empty sequence of finite values > 0")
     return g
 
 
@@ -463,9 +463,9 @@ def sequential_calibration(
     for name, p, cmv in (("problem_unblocked", problem_unblocked, "unblocked"),
                          ("problem_blocked", problem_blocked, "blocked")):
         if not isinstance(p, CombustionFitProblem):
-            raise _bad(name, type(p).__name__, "a CombustionFitProblem")
+            raise bad(name, type(p).__name__, "a CombustionFitProblem")
         if p.cmv != cmv:
-            raise _bad(f"{name}.cmv", repr(p.cmv), f"'{cmv}'")
+            raise bad(f"{name}.cmv", repr(p.cmv), f"'{cmv}'")
     cm_grid = _check_grid("c_m_grid", c_m_grid)
     cb_grid = _check_grid("c_beta_grid", c_beta_grid)
 
@@ -500,7 +500,7 @@ def plot_calibration(result: Mapping, path) -> None:
     import matplotlib.pyplot as plt
 
     if "curves" not in result:
-        raise _bad("result", "no 'curves'", "the dict returned by sequential_calibration")
+        raise bad("result", "no 'curves'", "the dict returned by sequential_calibration")
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     colours = {"unblocked": "tab:blue", "blocked": "tab:red"}
     for key in ("unblocked", "blocked"):
@@ -523,47 +523,51 @@ def plot_calibration(result: Mapping, path) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110), field="figure")
+    finally:
+        plt.close(fig)
 
 
-def read_mfb_file(path) -> dict[str, np.ndarray]:
+def read_mfb_file(path, field: str = "mfb") -> dict[str, np.ndarray]:
     """Read a measured MFB curve or one cycle of pressure from CSV or Parquet.
 
     Columns: ``crank_deg`` [deg ATDC firing] and either ``mfb`` (0..1) or ``pressure_kpa`` /
-    ``pressure_bar`` (one cycle). Returns {"theta_deg": ..., "mfb": ...} or
-    {"theta_deg": ..., "p_pa": ...}. Errors are one line: ``<field>: <value>: <allowed>``.
+    ``pressure_bar`` / ``pressure_pa`` (one cycle; a ``cycle`` column, if present, must hold
+    one cycle number). Read through :func:`enginecal.io.read_table`.
+
+    Returns
+    -------
+    dict
+        ``{"theta_deg": ..., "mfb": ...}`` or ``{"theta_deg": ..., "p_pa": ...}``.
+
+    Raises
+    ------
+    EnginecalError
+        One line ``<field>: <value>: <allowed>`` for a missing, empty, unreadable or truncated
+        file, a missing column, text or non-finite numbers.
     """
-    from pathlib import Path
-
-    path = Path(path)
-    if not path.is_file():
-        raise _bad("mfb", str(path), "an existing CSV or Parquet file")
-    suffix = path.suffix.lower()
-    if suffix == ".csv":
-        import csv
-
-        with path.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        if not rows:
-            raise _bad("mfb", str(path), "a file with a header and data rows")
-        cols = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
-    elif suffix in (".parquet", ".pq"):
-        import pyarrow.parquet as pq
-
-        t = pq.read_table(path)
-        cols = {k: np.asarray(t[k], dtype=float) for k in t.column_names}
-    else:
-        raise _bad("mfb", str(path), "a .csv or .parquet file")
+    cols = read_table(path, field, allowed=("csv", "parquet"))
+    allowed = "columns crank_deg and mfb (or pressure_kpa / pressure_bar / pressure_pa)"
     if "crank_deg" not in cols:
-        raise _bad("crank_deg", "missing column", "columns crank_deg and mfb (or pressure_kpa)")
-    out = {"theta_deg": cols["crank_deg"]}
-    if "mfb" in cols:
-        out["mfb"] = cols["mfb"]
-    elif "pressure_kpa" in cols:
-        out["p_pa"] = cols["pressure_kpa"] * 1e3
-    elif "pressure_bar" in cols:
-        out["p_pa"] = cols["pressure_bar"] * 1e5
-    else:
-        raise _bad("mfb", "missing column", "a column mfb, pressure_kpa or pressure_bar")
-    return out
+        raise bad("crank_deg", "missing column", allowed)
+    theta = numeric_column(cols["crank_deg"], "crank_deg")
+    if theta.size == 0:
+        raise bad(field, str(path), "no data rows: a header and at least 5 rows are needed")
+    if "cycle" in cols:
+        ids = np.unique(numeric_column(cols["cycle"], "cycle"))
+        if ids.size > 1:
+            raise bad("cycle", f"{ids.size} cycles", "one cycle per file (filter the file)")
+    for name, scale, key in (("mfb", 1.0, "mfb"), ("pressure_kpa", 1e3, "p_pa"),
+                             ("pressure_bar", 1e5, "p_pa"), ("pressure_pa", 1.0, "p_pa")):
+        if name in cols:
+            values = numeric_column(cols[name], name)
+            bad_rows = ~np.isfinite(values)
+            if np.any(bad_rows):
+                raise bad(name, f"{values[np.argmax(bad_rows)]:g} in row "
+                          f"{int(np.argmax(bad_rows)) + 1}", "finite numbers only")
+            if not np.all(np.isfinite(theta)):
+                raise bad("crank_deg", f"{theta[np.argmax(~np.isfinite(theta))]:g}",
+                          "finite crank angles only")
+            return {"theta_deg": theta, key: values * scale}
+    raise bad(field, "missing column", allowed)
