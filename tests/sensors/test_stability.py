@@ -193,24 +193,25 @@ def test_cov_estimator_json_round_trip_domain_and_extrapolation(synthetic_fit, t
     path = tmp_path / "m.json"
     est.to_json(path)
     doc = json.loads(path.read_text())
-    assert doc["kind"] == "enginecal.cov_estimator"
+    assert doc["format"] == "enginecal.cov_estimator"
     back = CovEstimator.from_json(path)
     f = synthetic_fit.per_cmv["blocked"].final
     expect = math.exp(f.coef["const"] + 20.0 * f.coef["burn_10_90_deg"]
                       + 50.0 * f.coef["map_kpa"])
-    assert back.predict(20.0, 50.0, "blocked") == pytest.approx(expect, rel=1e-12)
-    assert est.predict(20.0, 50.0, "blocked") == pytest.approx(expect, rel=1e-12)
+    q = {"burn_10_90_deg": 20.0, "map_kpa": 50.0, "cmv": "blocked"}
+    assert back.predict(q)[0] == pytest.approx(expect, rel=1e-12)
+    assert est.predict(q)[0] == pytest.approx(expect, rel=1e-12)
     inside = back.evaluate("blocked", burn_10_90_deg=20.0, map_kpa=50.0)
     assert inside["extrapolated"] is False
     outside = back.evaluate("blocked", burn_10_90_deg=np.array([20.0, 60.0]), map_kpa=50.0)
     assert list(outside["extrapolated"]) == [False, True]
     assert outside["outside"] == ["burn_10_90_deg"]
-    dom = doc["equations"]["blocked"]["domain"]["map_kpa"]
+    dom = doc["state"]["equations"]["blocked"]["domain"]["map_kpa"]
     assert 30.0 <= dom[0] < dom[1] <= 90.0
     with pytest.raises(ValueError, match=r"^cmv: 'open': must be"):
-        back.predict(20.0, 50.0, "open")
+        back.predict({"burn_10_90_deg": 20.0, "map_kpa": 50.0, "cmv": "open"})
     with pytest.raises(ValueError, match=r"^map_kpa: missing: the unblocked equation needs"):
-        back.predict(20.0, None, "unblocked")
+        back.predict({"burn_10_90_deg": 20.0, "cmv": "unblocked"})
 
 
 class _FakeBurnSensor:
@@ -231,7 +232,8 @@ def test_predict_from_burn_sensor(synthetic_fit):
     cov = est.predict_from_sensor(sensor, rpm=2000.0, icl_atdc=115.0, ecl_btdc=111.0,
                                   map_kpa=50.0, spark_btdc=25.0, cmv="unblocked")
     assert isinstance(cov, float)
-    assert cov == pytest.approx(est.predict(20.0, 50.0, "unblocked"))
+    assert cov == pytest.approx(
+        est.predict({"burn_10_90_deg": 20.0, "map_kpa": 50.0, "cmv": "unblocked"})[0])
     assert set(sensor.seen) == {"rpm", "icl_atdc", "ecl_btdc", "map_kpa", "spark_btdc", "cmv"}
     arr = est.predict_from_sensor(sensor, rpm=np.array([1000.0, 3000.0]), icl_atdc=115.0,
                                   ecl_btdc=111.0, map_kpa=50.0, spark_btdc=25.0, cmv="blocked")
@@ -299,7 +301,8 @@ def test_cli_fit_and_predict(tmp_path):
     assert code == 0, out
     pred = json.loads(out)
     est = CovEstimator.from_json(model)
-    assert pred["cov_imep_pct"] == pytest.approx(est.predict(20.0, 50.0, "blocked"))
+    assert pred["cov_imep_pct"] == pytest.approx(
+        est.predict({"burn_10_90_deg": 20.0, "map_kpa": 50.0, "cmv": "blocked"})[0])
     assert pred["extrapolated"] is False
     code, out = _invoke(["stability", "predict", "--model", str(model), "--burn-10-90-deg",
                          "20", "--map-kpa", "50", "--cmv", "blocked"])

@@ -1,80 +1,8 @@
-"""Campaign results as training tables: read stores or exported files, keep settled runs."""
+"""Campaign results as training tables — moved next to the store: :mod:`enginecal.doe.results`.
 
-from __future__ import annotations
+Kept as a re-export for the callers that import ``enginecal.sensors.runs.read_runs``.
+"""
 
-from collections.abc import Sequence
-from pathlib import Path
-
-import numpy as np
-
-from enginecal.surrogate.data import read_table
+from enginecal.doe.results import read_runs
 
 __all__ = ["read_runs"]
-
-
-def read_runs(sources: str | Path | Sequence[str | Path], *,
-              require: Sequence[str] = ()) -> tuple[dict[str, np.ndarray], dict]:
-    """Finished, converged runs of one or more campaigns as columns, plus counts.
-
-    ``sources``: run stores (``.sqlite``/``.db``, read-only) or their exports (``.parquet``,
-    ``.csv``). Failed runs, and runs that did not settle within the cycle limit
-    (``converged`` false: beyond the misfire limit at closed throttle, where cycles do not
-    repeat), are left out and counted. Plan inputs that clash with an output name
-    (``in_spark_btdc``/``out_spark_btdc``) are merged: the applied value (output) wins.
-    ``require``: columns that must be present (one-line error otherwise).
-    """
-    from enginecal.doe.store import RunStore
-
-    paths = [Path(sources)] if isinstance(sources, str | Path) else [Path(s) for s in sources]
-    if not paths:
-        raise ValueError("store: none given: at least one campaign store or export is needed")
-    tables = []
-    for p in paths:
-        if not p.is_file():
-            raise ValueError(f"store: {str(p)!r}: file not found")
-        if p.suffix.lower() in (".sqlite", ".db", ".sqlite3"):
-            with RunStore.open_read(p) as store:
-                rows = store.rows()
-            cols = {k: np.asarray([r.get(k) for r in rows], dtype=object) for k in
-                    (rows[0] if rows else {})}
-        else:
-            cols = read_table(p)
-        tables.append(_merge_clashes(cols))
-    names = [n for n in tables[0] if all(n in t for t in tables[1:])]
-    merged = {n: np.concatenate([np.asarray(t[n], dtype=object) for t in tables]) for n in names}
-    n_all = len(next(iter(merged.values()))) if merged else 0
-    keep = np.ones(n_all, dtype=bool)
-    counts = {"rows": n_all, "failed": 0, "not_settled": 0}
-    if "status" in merged:
-        ok = merged["status"] == "finished"
-        counts["failed"] = int(np.sum(~ok))
-        keep &= ok
-    if "converged" in merged:
-        conv = np.array([bool(v) if v is not None else False for v in merged["converged"]])
-        counts["not_settled"] = int(np.sum(keep & ~conv))
-        keep &= conv
-    missing = [c for c in require if c not in merged]
-    if missing:
-        raise ValueError(f"columns: {missing[0]!r} missing in {', '.join(map(str, paths))}: "
-                         f"need {', '.join(require)}")
-    out = {}
-    for n, v in merged.items():
-        v = v[keep]
-        try:
-            out[n] = v.astype(float)
-        except (TypeError, ValueError):
-            out[n] = v
-    counts["used"] = int(keep.sum())
-    if "spec_hash" in merged:
-        counts["spec_hashes"] = sorted({str(v) for v in merged["spec_hash"][keep]})
-    return out, counts
-
-
-def _merge_clashes(cols: dict) -> dict:
-    cols = dict(cols)
-    for k in list(cols):
-        if k.startswith("out_") and f"in_{k[4:]}" in cols:
-            base = k[4:]
-            cols[base] = cols.pop(k)
-            cols[f"plan_{base}"] = cols.pop(f"in_{base}")
-    return cols
