@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.table import Table
+
+from enginecal.cli._common import check_out, check_seed, emit_json, finite, kv_table
+from enginecal.errors import bad
 
 __all__ = ["app", "maf_summary", "print_maf_summary", "sensor_app"]
 
@@ -45,8 +46,13 @@ def maf_build(
         "--figures", help="Folder for the §3.6 figures.")] = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
-    """Build the virtual MAF sensor (Fig. 3-7) from MAF campaigns."""
-    from enginecal.engines.spec import load_engine
+    """Build the virtual MAF sensor (Fig. 3-7) from MAF campaigns.
+
+    The sensor file never replaces a store and is written atomically. Example: enginecal
+    sensor maf build --store work/ref.sqlite --store work/amb.sqlite --out work/maf.json
+    """
+    from enginecal.cli._common import load_spec
+    from enginecal.io import check_input_file
     from enginecal.sensors.maf import (
         MAF_INPUTS,
         build_maf_sensor,
@@ -55,7 +61,18 @@ def maf_build(
     )
     from enginecal.sensors.runs import read_runs
 
-    spec = load_engine(engine)
+    _check_build_options(seed, restarts, epochs, start, max_hidden)
+    if temperature_exponent is not None:
+        finite("temperature_exponent", temperature_exponent, "a number within 0..2")
+        if not 0.0 <= temperature_exponent <= 2.0:
+            raise bad("temperature_exponent", f"{temperature_exponent:g}",
+                      "a number within 0..2 (1 = ideal gas)")
+    for s in store:
+        check_input_file(s, "store")
+    check_out(out, "out", inputs=list(store), suffixes=[".json"])
+    if figures is not None and figures.exists() and not figures.is_dir():
+        raise bad("figures", repr(str(figures)), "is a file: a folder is needed")
+    spec = load_spec(engine)
     runs, counts = read_runs(store, require=[*MAF_INPUTS, "p_amb_kpa", "air_flow_kg_per_h"])
     check_spec(counts, spec)
     sensor = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=seed,
@@ -72,10 +89,21 @@ def maf_build(
         parity_figures(sensor, runs, figures)
     summary = maf_summary(sensor)
     if as_json:
-        typer.echo(json.dumps(summary))
+        emit_json(summary)
         return
-    print_maf_summary(summary, Console())
+    print_maf_summary(summary)
     typer.echo(f"sensor -> {out}")
+
+
+def _check_build_options(seed: int, restarts: int, epochs: int, start: int | None = None,
+                         max_hidden: int | None = None) -> None:
+    check_seed(seed)
+    for name, v in (("restarts", restarts), ("epochs", epochs), ("start", start),
+                    ("max_hidden", max_hidden)):
+        if v is not None and v < 1:
+            raise bad(name, f"{v}", "must be an integer >= 1")
+    if start is not None and max_hidden is not None and max_hidden < start:
+        raise bad("max_hidden", f"{max_hidden}", f"must be >= --start ({start})")
 
 
 def check_spec(counts: dict, spec) -> None:
@@ -112,13 +140,9 @@ def maf_summary(sensor) -> dict:
     return s
 
 
-def print_maf_summary(summary: dict, console: Console) -> None:
-    t = Table(title="virtual MAF sensor (Fig. 3-7)")
-    t.add_column("quantity")
-    t.add_column("value", justify="right")
-    for k, v in summary.items():
-        t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
-    console.print(t)
+def print_maf_summary(summary: dict, console: Console | None = None) -> None:
+    """Print :func:`maf_summary` as a quantity / value table."""
+    kv_table("virtual MAF sensor (Fig. 3-7)", summary.items(), out=console)
 
 
 @maf_app.command("predict")
@@ -128,22 +152,46 @@ def maf_predict(
     ecl_btdc: Annotated[float, typer.Option("--ecl-btdc", help="Exhaust centreline [deg].")],
     map_kpa: Annotated[float, typer.Option("--map-kpa", help="Manifold pressure [kPa].")],
     cmv: Annotated[str, typer.Option("--cmv", help="unblocked | blocked")],
-    p_amb_kpa: Annotated[float, typer.Option("--p-amb-kpa")] = 101.325,
-    t_amb_k: Annotated[float, typer.Option("--t-amb-k")] = 298.15,
+    p_amb_kpa: Annotated[float, typer.Option(
+        "--p-amb-kpa", help="Ambient pressure [kPa] (default: the reference 101.325).")] = 101.325,
+    t_amb_k: Annotated[float, typer.Option(
+        "--t-amb-k", help="Ambient temperature [K] (default: the reference 298.15).")] = 298.15,
     sensor_path: Annotated[Path | None, typer.Option(
         "--sensor", help="Sensor file (default: work/maf_sensor.json if it exists, else the "
         "bundled sensor of the default engine).")] = None,
+    allow_outside: Annotated[bool, typer.Option(
+        "--allow-outside-domain", help="Evaluate a point outside the sensor's validity domain "
+        "(flagged in_domain false) instead of refusing it.")] = False,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
-    """Virtual cylinder air flow [kg/h] at one operating point."""
+    """Virtual cylinder air flow [kg/h] at one operating point.
+
+    Every input is checked against the sensor's validity domain (the networks' training data,
+    the ambient-temperature range of the correction); a point outside is refused unless
+    --allow-outside-domain is given. Example: enginecal sensor maf predict --rpm 2000
+    --icl-atdc 115 --ecl-btdc 111 --map-kpa 60 --cmv blocked --p-amb-kpa 85 --t-amb-k 310
+    """
     from enginecal.sensors.maf import BUNDLED_SENSOR, MafSensor
 
+    for name, v in (("rpm", rpm), ("icl_atdc", icl_atdc), ("ecl_btdc", ecl_btdc),
+                    ("map_kpa", map_kpa), ("p_amb_kpa", p_amb_kpa), ("t_amb_k", t_amb_k)):
+        finite(name, v)
+    for name, v in (("rpm", rpm), ("map_kpa", map_kpa), ("p_amb_kpa", p_amb_kpa),
+                    ("t_amb_k", t_amb_k)):
+        if v <= 0.0:
+            raise bad(name, f"{v:g}", "must be > 0")
     if cmv not in ("unblocked", "blocked"):
         raise ValueError(f"cmv: {cmv!r}: allowed 'unblocked' or 'blocked'")
     if sensor_path is None:
         local = Path("work/maf_sensor.json")
         sensor_path = local if local.is_file() else BUNDLED_SENSOR
     sensor = MafSensor.load(sensor_path)
+    point = {"rpm": rpm, "icl_atdc": icl_atdc, "ecl_btdc": ecl_btdc, "map_kpa": map_kpa,
+             "cmv": cmv, "p_amb_kpa": p_amb_kpa, "t_amb_k": t_amb_k}
+    reason = sensor.domain_reasons(point)[0]
+    if reason and not allow_outside:
+        raise bad("point", reason, "outside the sensor's validity domain "
+                  "(--allow-outside-domain to evaluate it anyway)")
     c = sensor.components(rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa, t_amb_k)
     res = {"air_flow_kg_per_h": float(c["air_flow_kg_per_h"][0]),
            "reference_kg_per_h": float(c["reference"][0]),
@@ -151,8 +199,10 @@ def maf_predict(
            "compensation_factor": float(c["compensation"][0]),
            "temperature_factor": float(c["temperature"][0]),
            "in_domain": bool(c["in_domain"][0]), "sensor": str(sensor_path)}
+    if reason:
+        res["domain_reason"] = reason
     if as_json:
-        typer.echo(json.dumps(res))
+        emit_json(res)
         return
     typer.echo(f"air_flow_kg_per_h = {res['air_flow_kg_per_h']:.3f}"
                + ("" if res["in_domain"] else "  (outside the sensor's validity domain)")
@@ -170,10 +220,19 @@ def burn_build(
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
-    """Build the burn-duration sensor (rpm, ICL, ECL, MAP, spark, CMV -> burn_10_90_deg)."""
+    """Build the burn-duration sensor (rpm, ICL, ECL, MAP, spark, CMV -> burn_10_90_deg).
+
+    The sensor file never replaces a store and is written atomically. Example: enginecal
+    sensor burn build --store work/burn.sqlite --store work/ref.sqlite --out work/burn.json
+    """
+    from enginecal.io import check_input_file
     from enginecal.sensors.burn import BURN_INPUTS, build_burn_sensor
     from enginecal.sensors.runs import read_runs
 
+    _check_build_options(seed, restarts, epochs)
+    for s in store:
+        check_input_file(s, "store")
+    check_out(out, "out", inputs=list(store), suffixes=[".json"])
     runs, counts = read_runs(store, require=[*BURN_INPUTS, "burn_10_90_deg"])
     sensor = build_burn_sensor(runs, seed=seed, n_restarts=restarts, max_epochs=epochs)
     sensor.report["runs"] = counts
@@ -184,7 +243,7 @@ def burn_build(
          "test_within_5pct": r["test_within_5pct"], "holdout_within_5pct": r["holdout"]["within"],
          "holdout_rmse_deg": r["holdout"]["rmse"], "runs": counts}
     if as_json:
-        typer.echo(json.dumps(s))
+        emit_json(s)
         return
     for k, v in s.items():
         typer.echo(f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}")

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
 import numpy as np
 import typer
-from rich.console import Console
-from rich.table import Table
+
+from enginecal.cli._common import check_out, check_seed, emit_json, finite, kv_table
+from enginecal.errors import bad
 
 __all__ = ["app", "model_app", "predict_cmd", "train_cmd"]
 
@@ -54,7 +54,12 @@ def train_cmd(
     early_stopping: Annotated[bool, typer.Option("--early-stopping")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
-    """Train an MLP surrogate (Levenberg-Marquardt) and save it; prints structure and errors."""
+    """Train an MLP surrogate (Levenberg-Marquardt) and save it; prints structure and errors.
+
+    Example: enginecal train --data runs.parquet --inputs rpm,map_kpa,cmv --output
+    air_flow_kg_per_h --structure 3-8-8-1 --out maf.json --json
+    """
+    from enginecal.io import check_input_file, read_table
     from enginecal.surrogate import (
         ErrorCriterion,
         MLPSurrogate,
@@ -63,14 +68,27 @@ def train_cmd(
         split_indices,
         structure_search,
     )
-    from enginecal.surrogate.data import check_training_data, read_table
+    from enginecal.surrogate.data import check_training_data
 
     if (structure is None) == (not search):
         raise ValueError("structure: give exactly one of --structure i-h1-h2-o or --search")
     if out.suffix.lower() not in (".json", ".npz"):
         raise ValueError(f"out: {str(out)!r}: use a .json or .npz model file")
-    table = read_table(data)
+    finite("gamma", gamma, "must be within (0, 1]")
+    finite("test_fraction", test_fraction, "must be within (0, 1)")
+    if not 0.0 < test_fraction < 1.0:
+        raise bad("test_fraction", f"{test_fraction:g}", "must be within (0, 1)")
+    check_seed(seed)
+    for name, v, lo in (("restarts", restarts, 1), ("epochs", epochs, 1), ("start", start, 1),
+                        ("max_hidden", max_hidden, 1)):
+        if v < lo:
+            raise bad(name, f"{v}", f"must be an integer >= {lo}")
+    check_input_file(data, "data")
+    check_out(out, "out", inputs=[data], suffixes=[".json", ".npz"])
+    table = read_table(data, "data")
     names = _names(inputs, "inputs")
+    if structure is not None:
+        _structure(structure)
     Xm, yv, names, _cats, _ = check_training_data(table, output, inputs=names)
     crit = ErrorCriterion()
     stratify = "cmv" if "cmv" in names else None
@@ -104,14 +122,9 @@ def train_cmd(
                "n_train": mtr["n"], "n_test": mte["n"], "structures_tried": tried,
                "fit_seconds": model.fit_seconds_, "out": str(out)}
     if as_json:
-        typer.echo(json.dumps(summary))
+        emit_json(summary)
         return
-    t = Table(title=f"{output} network")
-    t.add_column("quantity")
-    t.add_column("value", justify="right")
-    for k, v in summary.items():
-        t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
-    Console().print(t)
+    kv_table(f"{output} network", summary.items())
 
 
 def predict_cmd(
@@ -121,34 +134,35 @@ def predict_cmd(
     check_domain: Annotated[bool, typer.Option(
         "--check-domain", help="Add in_domain and domain_reason columns.")] = False,
 ) -> None:
-    """Evaluate a saved model on a table; writes the inputs plus the predicted column."""
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
+    """Evaluate a saved model on a table; writes the inputs plus the predicted column.
 
+    The output never replaces --data or --model and is written atomically (a failed run
+    leaves no partial file). Example: enginecal predict --model maf.json --data query.csv
+    --out pred.csv --check-domain
+    """
+    from enginecal.io import check_input_file, read_table, write_table
     from enginecal.surrogate import load_model
-    from enginecal.surrogate.data import read_table
 
     if out.suffix.lower() not in (".parquet", ".csv"):
         raise ValueError(f"out: {str(out)!r}: use .parquet or .csv")
+    check_input_file(model_path, "model")
+    check_input_file(data, "data")
+    check_out(out, "out", inputs=[data, model_path], suffixes=[".parquet", ".csv"])
     model = load_model(model_path)
-    table = read_table(data)
+    table = read_table(data, "data", allowed=("csv", "parquet"))
     y = model.predict(table)
-    cols = {k: (v.tolist() if v.dtype.kind == "O" else v) for k, v in table.items()}
+    if not np.isfinite(y).all():
+        raise bad("model", f"{int(np.sum(~np.isfinite(y)))} non-finite predictions",
+                  "a broken model file: nothing written")
+    cols = dict(table)
     cols[model.output_name_] = y
     n_out = 0
     if check_domain:
-        X = model._matrix(table)
-        reasons = model.domain_.reasons(X, model.feature_names_in_)
+        reasons = model.domain_reasons(table)
         cols["in_domain"] = np.array([r == "" for r in reasons])
-        cols["domain_reason"] = reasons
+        cols["domain_reason"] = np.array(reasons, dtype=object)
         n_out = sum(r != "" for r in reasons)
-    t = pa.table(cols)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix.lower() == ".parquet":
-        pq.write_table(t, out)
-    else:
-        pacsv.write_csv(t, out)
+    write_table(out, cols, "out")
     msg = f"{len(y)} rows -> {out}"
     if check_domain:
         msg += f"; {n_out} outside the model's validity domain"
@@ -160,9 +174,16 @@ def export_onnx_cmd(
     model_path: Annotated[Path, typer.Argument(help="Model file (.json/.npz).")],
     out: Annotated[Path, typer.Option("--out", help="ONNX file.")],
 ) -> None:
-    """Export a saved model to ONNX (float64; checked against onnxruntime)."""
+    """Export a saved model to ONNX (float64; checked against onnxruntime).
+
+    The ONNX file never replaces the model and is written atomically; a model with NaN or
+    infinite weights is refused. Example: enginecal model export-onnx maf.json --out maf.onnx
+    """
+    from enginecal.io import check_input_file
     from enginecal.surrogate import export_onnx, load_model
 
+    check_input_file(model_path, "model")
+    check_out(out, "out", inputs=[model_path], suffixes=[".onnx"])
     model = load_model(model_path)
     path = export_onnx(model, out)
     err = _onnx_check(model, path)

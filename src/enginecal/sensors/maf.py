@@ -468,6 +468,46 @@ class MafSensor(Estimator):
         g[:, 4] = 0.0  # cmv: a position switch
         return g
 
+    def domain_reasons(self, X: Any) -> list[str]:
+        """Why each row is outside the domain ('' for rows inside): the first input that is
+        not finite or not positive, an ambient temperature outside ``t_amb_range_k``, or the
+        network whose validity domain the point leaves."""
+        self._check_fitted("in_domain")
+        args = self._checked(*self._inputs(self._columns(X)), strict=False)
+        rpm_, icl_, ecl_, map_, pamb, tamb, cmv_ = args
+        ok = self._domain(*args)
+        names = ("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "p_amb_kpa", "t_amb_k")
+        vals = (rpm_, icl_, ecl_, map_, pamb, tamb)
+        lo, hi = (float(v) for v in self.t_amb_range_k)
+        with np.errstate(all="ignore"):
+            ratio = pamb / self.p_ref_kpa
+            ref_r = self.reference_.domain_reasons(_features(rpm_, icl_, ecl_, map_ / ratio,
+                                                             cmv_))
+            comp_r = (self.compensation_.domain_reasons(
+                _features(rpm_, icl_, ecl_, map_, cmv_, pamb - self.p_ref_kpa))
+                if self.compensation_ is not None else [""] * len(rpm_))
+        out = []
+        for i in range(len(rpm_)):
+            if ok[i]:
+                out.append("")
+                continue
+            why = next((f"{n} = {v[i]:g} is not finite" for n, v in zip(names, vals,
+                                                                         strict=True)
+                        if not np.isfinite(v[i])), "")
+            why = why or next((f"{n} = {v[i]:g} must be > 0" for n, v in
+                               (("rpm", rpm_), ("p_amb_kpa", pamb), ("t_amb_k", tamb))
+                               if v[i] <= 0.0), "")
+            if not why and not lo - 1e-9 <= tamb[i] <= hi + 1e-9:
+                why = (f"t_amb_k = {tamb[i]:g} outside the temperature range {lo:g}..{hi:g} K "
+                       "of the correction")
+            if not why and ref_r[i]:
+                why = ("reference network (at MAP·p_ref/p_amb = "
+                       f"{map_[i] / ratio[i]:g} kPa): {_physical(ref_r[i])}")
+            if not why and comp_r[i]:
+                why = f"compensation network: {_physical(comp_r[i])}"
+            out.append(why or "outside the validity domain")
+        return out
+
     def calibrate_temperature(self, spec, engine=None) -> dict:
         """Measure the temperature exponent on the engine (:func:`fit_temperature_exponent`),
         store it, its data and the measured temperature range in the sensor; returns the
@@ -542,6 +582,21 @@ class MafSensor(Estimator):
         d = read_json(path, field, format=cls._format, version=(cls._version, 1),
                       what="MAF sensor")
         return cls.from_dict(d, f"{field} {str(path)!r}")
+
+
+def _physical(reason: str) -> str:
+    """A network's domain reason in the sensor's inputs (ln_rpm → rpm, dp_amb → p_amb)."""
+    import re
+
+    m = re.match(r"ln_rpm = (\S+) outside the training range (\S+)\.\.(\S+)$", reason)
+    if m:
+        v, a, b = (float(x) for x in m.groups())
+        return f"rpm = {np.exp(v):.6g} outside the training range {np.exp(a):.6g}..{np.exp(b):.6g}"
+    m = re.match(r"dp_amb_kpa = (\S+) outside the training range (\S+)\.\.(\S+)$", reason)
+    if m:
+        v, a, b = (float(x) + P_REF_KPA for x in m.groups())
+        return f"p_amb_kpa = {v:.6g} outside the training range {a:.6g}..{b:.6g}"
+    return reason
 
 
 def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0, 4.2)),
