@@ -1,0 +1,88 @@
+"""Figures of the calibration maps (the layout of Figs. 5-11 to 5-16): one PNG per map with a
+panel per objective, the blocked-CMV region outlined, and the bsfc cost of stability."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["grid_of", "write_map_figures"]
+
+_TITLES = {
+    "cmv": "CMV (1 = blocked)", "icl_atdc": "ICL [deg ATDC]", "ecl_btdc": "ECL [deg BTDC]",
+    "spark_btdc": "spark [deg BTDC]", "bsfc_g_per_kwh": "bsfc [g/kWh]",
+    "cov_imep_pct": "COV of IMEP [%]", "smoothing_cost_pct": "bsfc cost of smoothing [%]",
+}
+
+
+def grid_of(table: dict, objective: str, column: str) -> tuple[np.ndarray, np.ndarray,
+                                                                np.ndarray]:
+    """(rpm axis, BMEP axis, values (n_bmep, n_rpm)) of one column for one objective; NaN
+    where a cell has no set point or is absent (above full load)."""
+    m = np.asarray(table["objective"]).astype(str) == objective
+    r_axis = np.unique(np.asarray(table["rpm"], float)[m])
+    b_axis = np.unique(np.asarray(table["bmep_kpa"], float)[m])
+    Z = np.full((b_axis.size, r_axis.size), np.nan)
+    ok = m & np.asarray(table["in_domain"], bool)
+    if column == "cmv":
+        vals = (np.asarray(table["cmv"]).astype(str) == "blocked").astype(float)
+    else:
+        vals = np.asarray(table[column], float)
+    i = np.searchsorted(r_axis, np.asarray(table["rpm"], float)[ok])
+    j = np.searchsorted(b_axis, np.asarray(table["bmep_kpa"], float)[ok])
+    Z[j, i] = vals[ok]
+    return r_axis, b_axis, Z
+
+
+def write_map_figures(table: dict, out_dir: str | Path, cov_limit_pct: float = 3.0
+                      ) -> dict[str, Path]:
+    """PNG maps in ``out_dir`` (``map_<column>.png``, ``bsfc_cost_of_stability.png``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from enginecal.io import atomic_path
+
+    out = Path(out_dir)
+    objs = [o for o in ("fuel", "fuel+stability")
+            if np.any(np.asarray(table["objective"]).astype(str) == o)]
+    paths: dict[str, Path] = {}
+    for col, title in _TITLES.items():
+        fig, axes = plt.subplots(1, len(objs), figsize=(5.2 * len(objs), 4.0), squeeze=False)
+        for ax, obj in zip(axes[0], objs, strict=True):
+            r, b, Z = grid_of(table, obj, col)
+            pc = ax.pcolormesh(r, b, Z, shading="nearest", cmap="viridis")
+            fig.colorbar(pc, ax=ax)
+            _, _, C = grid_of(table, obj, "cmv")
+            if r.size > 1 and b.size > 1 and np.nanmax(np.nan_to_num(C)) > 0:
+                ax.contour(r, b, np.nan_to_num(C), levels=[0.5], colors="w", linewidths=1.2)
+            if col == "cov_imep_pct" and r.size > 1 and b.size > 1:
+                ax.contour(r, b, Z, levels=[cov_limit_pct], colors="r", linewidths=1.0)
+            ax.set_title(f"{title} — {obj}")
+            ax.set_xlabel("speed [rev/min]")
+            ax.set_ylabel("BMEP [kPa]")
+        fig.tight_layout()
+        p = out / f"map_{col}.png"
+        with atomic_path(p, "--out") as tmp:
+            fig.savefig(tmp, format="png", dpi=90)
+        plt.close(fig)
+        paths[f"figure_{col}"] = p
+    if len(objs) == 2:
+        r, b, f = grid_of(table, "fuel", "bsfc_g_per_kwh")
+        r2, b2, s = grid_of(table, "fuel+stability", "bsfc_g_per_kwh")
+        if r.shape == r2.shape and b.shape == b2.shape:
+            fig, ax = plt.subplots(figsize=(5.6, 4.0))
+            pc = ax.pcolormesh(r, b, 100.0 * (s / f - 1.0), shading="nearest", cmap="magma")
+            fig.colorbar(pc, ax=ax, label="bsfc increase [%]")
+            ax.set_title("bsfc cost of the stability objective")
+            ax.set_xlabel("speed [rev/min]")
+            ax.set_ylabel("BMEP [kPa]")
+            fig.tight_layout()
+            p = out / "bsfc_cost_of_stability.png"
+            with atomic_path(p, "--out") as tmp:
+                fig.savefig(tmp, format="png", dpi=90)
+            plt.close(fig)
+            paths["figure_bsfc_cost_of_stability"] = p
+    return paths
