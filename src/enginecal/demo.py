@@ -1,9 +1,13 @@
-"""The main job for now: the default engine's cylinder at three spark timings.
+"""The pieces of ``enginecal demo`` (and ``make demo``): the whole pipeline on one engine.
 
-``enginecal demo`` (and ``make demo``) runs the closed part of the cycle (IVC → EVO) of the
-bundled engine from one fixed IVC state at three spark advances, prints IMEP, MFB10/50/90, burn
-durations, peak pressure and NO, and writes a pressure and mass-fraction-burned figure to the
-output folder. Later stages grow this into the whole pipeline.
+* :func:`run_demo` — the closed part of the cycle (IVC → EVO) from one fixed IVC state at
+  three spark advances (IMEP, MFB10/50/90, burn durations, peak pressure, NO);
+* :func:`run_engine_demo` — the full-load curve (WOT, MBT spark) and part-load points;
+* :func:`run_test_cell_demo` — 84-cycle virtual test cells in both CMV positions;
+* :func:`run_campaign_demo` — two small, resumable MAF campaigns;
+* :func:`run_maf_sensor_demo` — the virtual MAF sensor built from them;
+* ``plot_*`` — the figures (PNG), each written atomically (a failed write leaves no partial
+  file and keeps an earlier one).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from enginecal.engines.spec import EngineSpec, load_engine
+from enginecal.io import atomic_write
 from enginecal.sim.cylinder import ClosedCycleResult, ClosedCylinder, IVCState
 
 DEMO_RPM = 2000.0
@@ -37,6 +42,15 @@ DEMO_COLUMNS = (
     ("nox_ei_g_per_kg", "EI NOx\ng/kg", "{:.1f}"),
 )
 """Printed columns: (summary key, header, format). *IMEP of the closed part, IVC → EVO."""
+
+
+def _save(fig, path: Path) -> Path:
+    """Write a figure to ``path`` (PNG) atomically and close it."""
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"), "figure")
+    finally:
+        plt.close(fig)
+    return Path(path)
 
 
 def run_demo(
@@ -84,10 +98,7 @@ def plot_demo(results: list[ClosedCycleResult], path: Path) -> Path:
     ax_x.set_xlim(-60, 90)
     ax_x.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_flame_maps(cyl: ClosedCylinder, path: Path, plug_offset_mm: float = 18.0) -> Path:
@@ -116,10 +127,7 @@ def plot_flame_maps(cyl: ClosedCylinder, path: Path, plug_offset_mm: float = 18.
     axes[1].legend(fontsize=8)
     fig.suptitle("Flame-front area maps of the pent-roof chamber")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 PART_LOAD_POINTS = ((1500.0, 200.0), (2000.0, 200.0), (2000.0, 400.0), (3000.0, 500.0))
@@ -157,10 +165,7 @@ def plot_full_load(wot: list[dict], path: Path) -> Path:
     ax_v.set_xlabel("engine speed [rpm]")
     ax_v.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def run_test_cell_demo(engine, cycles: int = 84, seed: int = 0):
@@ -189,10 +194,7 @@ def plot_imep_per_cycle(cells: dict, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 DEMO_CAMPAIGNS = (("maf_reference", 200, 1), ("maf", 100, 2))

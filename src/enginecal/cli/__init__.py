@@ -17,15 +17,20 @@ Structure, for adding commands:
   ``<field>: <value>: <what is allowed>``). :func:`main` prints each message line as
   ``error: <line>`` on stderr and exits with code 2, without a traceback.
   Set ``ENGINECAL_TRACEBACK=1`` to see the traceback instead (for debugging).
-* Usage errors (unknown option, missing argument) are reported by Typer, also with code 2.
+* Usage errors (unknown option, missing argument, a value of the wrong type) are reported by
+  :func:`main` as one line too, e.g. ``error: --rmp: no such option (did you mean --rpm?)``.
+* Help texts are printed as written (no console markup), so units in brackets stay visible;
+  every command's help ends with an example.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import sqlite3
 import sys
 from collections.abc import Sequence
-from typing import Annotated
+from typing import Annotated, Any, NoReturn
 
 import typer
 from pydantic import ValidationError
@@ -43,17 +48,23 @@ from enginecal.cli import (
     surrogate,
 )
 from enginecal.engines.spec import EngineSpecError, format_validation_error
+from enginecal.errors import USER_ERROR_EXIT_CODE, one_line
 
-__all__ = ["USER_ERROR_EXIT_CODE", "app", "main", "user_error_lines"]
+__all__ = ["INTERRUPTED_EXIT_CODE", "USER_ERROR_EXIT_CODE", "app", "main", "usage_error_line",
+           "user_error_lines"]
 
-USER_ERROR_EXIT_CODE = 2
-"""Exit code for bad user input (invalid engine file, out-of-range value, usage error)."""
+INTERRUPTED_EXIT_CODE = 130
+"""Exit code after Ctrl-C (128 + SIGINT, the shell convention)."""
+
+MAX_ERROR_CHARS = 1000
+"""An error line longer than this is cut (a huge value never floods the terminal)."""
 
 app = typer.Typer(
     name="enginecal",
     help="Simulate, sample, learn, calibrate and control a spark-ignition engine.",
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
+    rich_markup_mode=None,  # help texts as written: "[rev/min]" is a unit, not console markup
 )
 
 
@@ -85,23 +96,125 @@ for _stage in (engine, simulate, analyze, combustion, doe, surrogate, sensor, st
 def user_error_lines(exc: ValueError) -> list[str]:
     """The one-line messages of a user-input error (one per problem)."""
     if isinstance(exc, EngineSpecError):
-        return list(exc.lines)
-    if isinstance(exc, ValidationError):
-        return format_validation_error(exc)
-    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        lines = list(exc.lines)
+    elif isinstance(exc, ValidationError):
+        lines = format_validation_error(exc)
+    elif isinstance(getattr(exc, "lines", None), list):
+        lines = [str(line) for line in exc.lines]
+    else:
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    lines = [one_line(line, MAX_ERROR_CHARS) for line in lines if str(line).strip()]
     return lines or [type(exc).__name__]
 
 
-def main(argv: Sequence[str] | None = None) -> None:
+def _param_name(param: Any) -> str:
+    opts = [o for o in getattr(param, "opts", []) or [] if o.startswith("-")]
+    if opts:
+        return max(opts, key=len)
+    name = getattr(param, "name", None)
+    return str(name).upper() if name else "ARGUMENT"
+
+
+_USAGE_PATTERNS: tuple[tuple[re.Pattern[str], str], ...] = (
+    (re.compile(r"No such command '(.+?)'\. Did you mean (.+)\?"),
+     "{0}: no such command (did you mean {1}?)"),
+    (re.compile(r"No such command '(.+?)'\."), "{0}: no such command; see {where}"),
+    (re.compile(r"Option '(.+?)' requires an argument\."),
+     "{0}: missing value: the option needs a value; see {where}"),
+    (re.compile(r"Option '(.+?)' does not take a value\."),
+     "{0}: unexpected value: the option is a flag; see {where}"),
+    (re.compile(r"Got unexpected extra argument(?:s|\(s\))? \((.+)\)"),
+     "{0}: unexpected argument; see {where}"),
+)
+
+
+def usage_error_line(exc: typer.TyperException) -> str:
+    """One line for a usage error of the command line (unknown option, bad or missing value),
+    e.g. ``--rmp: no such option (did you mean --rpm?)``."""
+    ctx = getattr(exc, "ctx", None)
+    where = f"'{ctx.command_path} --help'" if ctx is not None else "'enginecal --help'"
+    kind = type(exc).__name__
+    if kind == "NoSuchOption":
+        opt = one_line(getattr(exc, "option_name", "?"), 80)
+        options = list(getattr(exc, "possibilities", None) or [])
+        if options:
+            return f"{opt}: no such option (did you mean {' or '.join(options)}?)"
+        return f"{opt}: no such option; see {where}"
+    param = getattr(exc, "param", None)
+    if kind == "MissingParameter":
+        what = "Missing argument" if getattr(param, "param_type_name", "") == "argument" else (
+            "Missing option")
+        return f"{_param_name(param)}: {what}: a value is required; see {where}"
+    if isinstance(exc, typer.BadParameter):
+        hint = _param_name(param) if param is not None else "value"
+        cause = exc.__cause__
+        if isinstance(cause, ValidationError) and cause.errors():
+            first = cause.errors()[0]
+            shown = one_line(repr(first.get("input")), 80)
+            return f"{hint}: {shown}: {one_line(first.get('msg', ''), 300)}"
+        message = one_line(getattr(exc, "message", "") or exc.format_message(), 300)
+        return f"{hint}: {message.rstrip('.')}"
+    message = one_line(getattr(exc, "message", "") or exc.format_message(), 300)
+    for pattern, template in _USAGE_PATTERNS:
+        m = pattern.match(message)
+        if m:
+            return template.format(*(one_line(g, 120) for g in m.groups()), where=where)
+    return f"{message.rstrip('.')}; see {where}"
+
+
+def _fail(lines: Sequence[str], code: int = USER_ERROR_EXIT_CODE) -> NoReturn:
+    for line in lines:
+        typer.echo(f"error: {line}", err=True)
+    sys.exit(code)
+
+
+def main(argv: Sequence[str] | None = None) -> NoReturn:
     """Run the CLI (argv: arguments without the program name; None = sys.argv[1:]).
 
-    Exits the process: 0 on success, 2 with ``error: ...`` lines on stderr for bad input.
+    Exits the process: 0 on success; 2 with one ``error: <field>: <value>: <allowed>`` line
+    per problem on stderr for any user error — a bad option or value, a mistyped option, a
+    missing, unreadable, malformed or unwritable file (``ValueError`` including
+    :class:`~enginecal.errors.EnginecalError` and pydantic ``ValidationError``, ``OSError``,
+    ``sqlite3.Error``, usage errors), or an aborted prompt; 130 with ``error: interrupted``
+    after Ctrl-C. Any other exception is a bug and keeps its traceback. With
+    ``ENGINECAL_TRACEBACK=1`` user errors show their traceback too (for debugging).
     """
+    debug = bool(os.environ.get("ENGINECAL_TRACEBACK"))
+    args = sys.argv[1:] if argv is None else [str(a) for a in argv]
     try:
-        app(args=None if argv is None else list(argv), prog_name="enginecal")
-    except ValueError as exc:  # EngineSpecError and pydantic ValidationError included
-        if os.environ.get("ENGINECAL_TRACEBACK"):
+        code = app(args=args, prog_name="enginecal", standalone_mode=False)
+    except typer.TyperException as exc:  # usage errors and click's file errors
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            typer.echo(exc.format_message())
+            sys.exit(USER_ERROR_EXIT_CODE)
+        if debug:
             raise
-        for line in user_error_lines(exc):
-            typer.echo(f"error: {line}", err=True)
-        sys.exit(USER_ERROR_EXIT_CODE)
+        _fail([usage_error_line(exc)])
+    except typer.Abort:
+        if debug:
+            raise
+        _fail(["aborted: no answer was given (end of input)"])
+    except ValueError as exc:  # EnginecalError, EngineSpecError, pydantic ValidationError
+        if debug:
+            raise
+        _fail(user_error_lines(exc))
+    except OSError as exc:  # missing, unreadable, unwritable or full path
+        if debug:
+            raise
+        _fail([_os_error_line(exc)])
+    except sqlite3.Error as exc:
+        if debug:
+            raise
+        _fail([f"database: {one_line(exc, MAX_ERROR_CHARS) or type(exc).__name__}"])
+    if code == INTERRUPTED_EXIT_CODE:  # typer turns KeyboardInterrupt into Exit(130)
+        _fail(["interrupted"], INTERRUPTED_EXIT_CODE)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _os_error_line(exc: OSError) -> str:
+    reason = exc.strerror or one_line(exc, 300) or type(exc).__name__
+    names = [n for n in (exc.filename, exc.filename2) if n is not None]
+    if names:
+        shown = " -> ".join(one_line(repr(os.fsdecode(n)), 200) for n in names)
+        return f"{shown}: {reason}"
+    return f"file: {reason}"

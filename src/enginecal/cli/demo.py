@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
@@ -10,9 +9,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from enginecal.cli._common import print_point_table
+from enginecal.cli._common import EngineOpt, check_out_dir, emit_json, load_spec, print_point_table
 from enginecal.cli.sensor import print_maf_summary
-from enginecal.engines.spec import load_engine
 
 __all__ = ["app"]
 
@@ -21,14 +19,28 @@ app = typer.Typer()
 
 @app.command("demo")
 def demo(
-    engine: Annotated[
-        Path | None,
-        typer.Option("--engine", help="Engine TOML file (default: the bundled engine)."),
-    ] = None,
-    out: Annotated[Path, typer.Option("--out", help="Folder for the figures.")] = Path("work"),
+    engine: EngineOpt = None,
+    out: Annotated[
+        Path, typer.Option("--out", metavar="FOLDER",
+                           help="Folder for the figures, campaign stores and sensors.")
+    ] = Path("work"),
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
 ) -> None:
-    """The default engine: full-load torque/power curve, part-load points, closed cycles."""
+    """The whole pipeline on one engine: curves, test cells, campaigns, virtual sensors.
+
+    Full-load torque [N m] and power [kW] curve, part-load points (BMEP [kPa], BSFC [g/kWh]),
+    closed cycles at three spark advances [deg BTDC], 84-cycle test cells (COV of IMEP [%]),
+    two small MAF campaigns (resumed when run again), the virtual MAF sensor [kg/h] built
+    from them and the combustion-stability regression; figures (PNG) go to the output folder.
+    Takes several minutes.
+
+    \b
+    Examples:
+      enginecal demo                      # the bundled engine, results in ./work
+      enginecal demo --engine my_engine.toml --out results --json
+    """
+    check_out_dir(out, "out")
+    spec = load_spec(engine)
     from enginecal.demo import (
         DEMO_COLUMNS,
         demo_rows,
@@ -46,13 +58,14 @@ def demo(
     from enginecal.sensors.stability import run_stability_demo
     from enginecal.sim.engine import Engine
 
-    spec = load_engine(engine)
     results, cyl = run_demo(spec)
     rows = demo_rows(results)
     eng = Engine(spec, cylinder=cyl)
     wot, part = run_engine_demo(spec, eng)
     cells = run_test_cell_demo(eng)
     campaign = run_campaign_demo(spec, out)
+    # markup stays on for the library's report lines; user text (the engine name) goes through
+    # rich Text objects in the tables, so it is printed as written
     console = Console(width=max(Console().width, 110), quiet=as_json)
     maf = run_maf_sensor_demo(spec, [c["store"] for c in campaign.values()], out, eng)
     stability = run_stability_demo(out, console, n_per_cmv=9, cycles=30, spec=spec)
@@ -64,10 +77,9 @@ def demo(
     ]
     if as_json:
         cov = {cmv: r.summary["cov_imep_pct"] for cmv, r in cells.items()}
-        typer.echo(json.dumps({"full_load": wot, "part_load": part, "closed_cycles": rows,
-                               "test_cell_cov_imep_pct": cov, "campaign": campaign,
-                               "maf_sensor": maf, "stability": stability,
-                               "figures": [str(f) for f in figs]}, indent=2, default=str))
+        emit_json({"full_load": wot, "part_load": part, "closed_cycles": rows,
+                   "test_cell_cov_imep_pct": cov, "campaign": campaign, "maf_sensor": maf,
+                   "stability": stability, "figures": [str(f) for f in figs]})
         return
     print_point_table(
         f"{spec.name}: full load (WOT, MBT spark)", wot,
@@ -103,9 +115,9 @@ def demo(
         )
     for name, c in campaign.items():
         console.print(f"campaign {name}: {c['finished']} finished, {c['failed']} failed, "
-                      f"{c['pending']} pending -> {c['export']}")
+                      f"{c['pending']} pending -> {c['export']}", markup=False)
     print_maf_summary(maf["summary"], console)
-    console.print(f"MAF sensor (demo campaigns only) -> {maf['sensor']}")
+    console.print(f"MAF sensor (demo campaigns only) -> {maf['sensor']}", markup=False)
     rep = MafSensor.load(BUNDLED_SENSOR).report
     console.print(
         f"bundled MAF sensor ({rep['n_reference_runs']} + {rep['n_ambient_runs']} runs): "
@@ -113,5 +125,5 @@ def demo(
         f"within ±5 %: {rep['reference_holdout']['within']:.1%} (reference ambient), "
         f"{rep['ambient_holdout']['within']:.1%} (0.7-1.3 atm)")
     for fig in figs + maf["figures"]:
-        console.print(f"figure: {fig}")
+        console.print(f"figure: {fig}", markup=False)
 

@@ -11,9 +11,11 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from enginecal.cli._common import console, emit_json
 from enginecal.engines.spec import EngineSpec, load_engine
+from enginecal.errors import bad, one_line
 
-__all__ = ["app", "engine_app"]
+__all__ = ["app", "engine_app", "read_engine_file"]
 
 app = typer.Typer()
 engine_app = typer.Typer(
@@ -24,9 +26,32 @@ app.add_typer(engine_app, name="engine")
 _EnginePath = Annotated[
     Path | None,
     typer.Argument(
-        help="Engine TOML file; the bundled default engine when omitted.", show_default=False
+        help="Engine TOML file; the bundled default engine when omitted.", show_default=False,
+        metavar="PATH",
     ),
 ]
+
+
+def read_engine_file(path: Path | str | None) -> EngineSpec:
+    """Read and validate an engine TOML file (``None`` = the bundled engine).
+
+    A folder or an empty file is one line (``<path>: is a folder`` / ``<path>: empty file``)
+    instead of one line per missing section; everything else is
+    :func:`~enginecal.engines.spec.load_engine`'s (one line per problem, each naming the file
+    or the key).
+    """
+    if path is not None:
+        p = Path(path)
+        shown = one_line(str(p), 200)
+        try:
+            if p.is_dir():
+                raise bad(shown, "is a folder", "an engine TOML file is needed")
+            if p.is_file() and p.stat().st_size == 0:
+                raise bad(shown, "empty file", "an engine TOML file is needed (see "
+                          "'enginecal engine show' for the bundled one)")
+        except OSError as exc:  # e.g. a name too long for the file system
+            raise bad(shown, "cannot be read", one_line(exc.strerror or exc, 160)) from None
+    return load_engine(path)
 
 
 @engine_app.command("show")
@@ -36,21 +61,38 @@ def engine_show(
         bool, typer.Option("--json", help="Print the validated model as JSON.")
     ] = False,
 ) -> None:
-    """Print an engine spec: one table per section (or JSON with --json)."""
-    spec = load_engine(path)
+    """Print an engine spec: one table per section, with units and sources (or JSON).
+
+    Lengths in the file are in the units their key names say (bore_mm [mm], ...); the
+    derived-values tables give SI values [m, m², m³, kg, K, Pa].
+
+    \b
+    Examples:
+      enginecal engine show                 # the bundled 2.4 L I4 engine
+      enginecal engine show my_engine.toml --json
+    """
+    spec = read_engine_file(path)
     if as_json:
-        typer.echo(spec.model_dump_json(indent=2))
+        emit_json(spec.model_dump(mode="json"))
         return
-    _print_spec_tables(spec, Console())
+    _print_spec_tables(spec, console())
 
 
 @engine_app.command("check")
 def engine_check(
-    path: Annotated[Path, typer.Argument(help="Engine TOML file to validate.")],
+    path: Annotated[Path, typer.Argument(help="Engine TOML file to validate.", metavar="PATH")],
 ) -> None:
-    """Validate an engine file: prints `ok: <name> (<hash>)`, or every error and exits 2."""
-    spec = load_engine(path)
-    typer.echo(f"ok: {spec.name} ({spec.spec_hash()[:12]})")
+    """Validate an engine file: prints `ok: <name> (<hash>)`, or every error and exits 2.
+
+    Each error is one line `error: <section>.<key>: <value>: <what is allowed>` (with the
+    unit, e.g. "[mm]").
+
+    \b
+    Example:
+      enginecal engine check my_engine.toml
+    """
+    spec = read_engine_file(path)
+    typer.echo(f"ok: {one_line(spec.name)} ({spec.spec_hash()[:12]})")
 
 
 def _sections(model: BaseModel, prefix: str = "") -> list[tuple[str, BaseModel]]:
@@ -86,10 +128,12 @@ def _derived(section: BaseModel) -> list[tuple[str, Any]]:
     return sorted(set(out), key=lambda item: item[0])
 
 
-def _print_spec_tables(spec: EngineSpec, console: Console) -> None:
-    console.print(f"[bold]{spec.name}[/bold]  (spec hash {spec.spec_hash()[:12]})", markup=True)
+def _print_spec_tables(spec: EngineSpec, out: Console) -> None:
+    title = Text(spec.name, style="bold")
+    title.append(f"  (spec hash {spec.spec_hash()[:12]})", style="")
+    out.print(title)
     if spec.description:
-        console.print(spec.description, markup=False, highlight=False)
+        out.print(Text(spec.description))
     for name, section in _sections(spec):
         table = Table(title=Text(f"[{name}]", style="bold"), title_justify="left")
         table.add_column("key", no_wrap=True)
@@ -102,18 +146,18 @@ def _print_spec_tables(spec: EngineSpec, console: Console) -> None:
                 continue
             extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
             table.add_row(
-                field,
-                _text(getattr(section, field)),
-                str(extra.get("unit", "")),
-                sources.get(field, ""),
+                Text(field),
+                Text(_text(getattr(section, field))),
+                Text(str(extra.get("unit", ""))),
+                Text(str(sources.get(field, ""))),
             )
-        console.print(table, markup=False)
+        out.print(table)
         derived = [(k, v) for k, v in _derived(section) if not callable(v)]
         if derived:
             dtable = Table(title=Text(f"[{name}] derived values (SI)"), title_justify="left")
             dtable.add_column("property", no_wrap=True)
             dtable.add_column("value")
             for key, value in derived:
-                dtable.add_row(key, _text(value))
-            console.print(dtable, markup=False)
-    console.print(f"valve overlap at event lift: {spec.valves.overlap_deg:g} deg CA")
+                dtable.add_row(Text(key), Text(_text(value)))
+            out.print(dtable)
+    out.print(f"valve overlap at event lift: {spec.valves.overlap_deg:g} deg CA")
