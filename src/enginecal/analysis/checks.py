@@ -12,7 +12,8 @@ of :func:`enginecal.analysis.pressure.analyze_cycles` and returns warnings (``co
   before that angle: the advance was probably given with the wrong sign (it is positive before
   TDC).
 * ``motored`` — cycles without combustion (max p(θ)/p(−θ) below the motored threshold): their
-  MFB angles are reported as null.
+  MFB angles are reported as null. Not reported with a ``tdc_offset`` warning of the first
+  kind, which makes every cycle look motored.
 * ``stitched`` — a cycle boundary where the pressure or the crank angle jumps far more than at
   the other boundaries: blocks recorded separately and joined.
 * ``incomplete`` — cycles with fewer samples than the others, dropped from the statistics.
@@ -154,7 +155,9 @@ def plausibility_warnings(
     # 1. TDC offset: negative gross IMEP with the peak pressure far from firing TDC
     gross = summary.get("imep_gross_mean_kpa", float("nan"))
     peak_deg = _median(r.get("peak_pressure_deg") for r in per_cycle)
-    if np.isfinite(gross) and gross < 0.0 and np.isfinite(peak_deg) and abs(peak_deg) > 90.0:
+    tdc_wrong = bool(np.isfinite(gross) and gross < 0.0 and np.isfinite(peak_deg)
+                     and abs(peak_deg) > 90.0)
+    if tdc_wrong:
         recorded = "0..720" if th.min() >= 0.0 and th.max() > 360.0 else "-360..360"
         suggest = float(np.mod(tdc_offset_deg + (360.0 if abs(peak_deg) > 270.0
                                                   else peak_deg), 720.0))
@@ -189,7 +192,7 @@ def plausibility_warnings(
 
     # 3. motored cycles
     motored = [r["cycle"] for r in per_cycle if r.get("combustion") == "motored"]
-    if motored:
+    if motored and not tdc_wrong:  # with TDC 360 deg off every cycle looks motored
         which = "all cycles are" if len(motored) == n_cycles else (
             f"{len(motored)} of {n_cycles} cycles are")
         listed = ", ".join(str(c) for c in motored[:8]) + (", …" if len(motored) > 8 else "")
