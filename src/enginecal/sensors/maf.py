@@ -502,9 +502,9 @@ class MafSensor(Estimator):
                        "of the correction")
             if not why and ref_r[i]:
                 why = ("reference network (at MAP·p_ref/p_amb = "
-                       f"{map_[i] / ratio[i]:g} kPa): {_physical(ref_r[i])}")
+                       f"{map_[i] / ratio[i]:g} kPa): {_physical(ref_r[i], rpm_[i], pamb[i])}")
             if not why and comp_r[i]:
-                why = f"compensation network: {_physical(comp_r[i])}"
+                why = f"compensation network: {_physical(comp_r[i], rpm_[i], pamb[i])}"
             out.append(why or "outside the validity domain")
         return out
 
@@ -584,18 +584,18 @@ class MafSensor(Estimator):
         return cls.from_dict(d, f"{field} {str(path)!r}")
 
 
-def _physical(reason: str) -> str:
+def _physical(reason: str, rpm: float, p_amb_kpa: float) -> str:
     """A network's domain reason in the sensor's inputs (ln_rpm → rpm, dp_amb → p_amb)."""
     import re
 
-    m = re.match(r"ln_rpm = (\S+) outside the training range (\S+)\.\.(\S+)$", reason)
+    m = re.match(r"ln_rpm = \S+ outside the training range (\S+)\.\.(\S+)$", reason)
     if m:
-        v, a, b = (float(x) for x in m.groups())
-        return f"rpm = {np.exp(v):.6g} outside the training range {np.exp(a):.6g}..{np.exp(b):.6g}"
-    m = re.match(r"dp_amb_kpa = (\S+) outside the training range (\S+)\.\.(\S+)$", reason)
+        a, b = (float(x) for x in m.groups())
+        return f"rpm = {rpm:g} outside the training range {np.exp(a):.6g}..{np.exp(b):.6g}"
+    m = re.match(r"dp_amb_kpa = \S+ outside the training range (\S+)\.\.(\S+)$", reason)
     if m:
-        v, a, b = (float(x) + P_REF_KPA for x in m.groups())
-        return f"p_amb_kpa = {v:.6g} outside the training range {a:.6g}..{b:.6g}"
+        a, b = (float(x) + P_REF_KPA for x in m.groups())
+        return f"p_amb_kpa = {p_amb_kpa:g} outside the training range {a:.6g}..{b:.6g}"
     return reason
 
 

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.linalg import LinAlgError, blas, cho_factor, cho_solve
 from threadpoolctl import threadpool_limits
 
-from enginecal.errors import bad
+from enginecal.errors import EnginecalError, bad
 from enginecal.estimator import Estimator
 from enginecal.surrogate import network as net
 from enginecal.surrogate.data import as_matrix, check_training_data, structure_string
@@ -492,7 +492,10 @@ def _rebuild(cls, state: dict, params: dict, source: str) -> MLPSurrogate:
                   "finite, with y_hi > y_lo")
     rmse = state.get("train_rmse")
     m.train_rmse_ = float("nan") if rmse is None else float(rmse)
-    m.domain_ = ValidityDomain.from_dict(state["domain"], n_in)
+    try:
+        m.domain_ = ValidityDomain.from_dict(state["domain"], n_in)
+    except EnginecalError as exc:  # name the file, as every other problem of it
+        raise bad(f"{source}: {exc.field}", exc.value, exc.allowed) from None
     m.records_ = []
     m.extra_ = dict(state.get("extra") or {})
     return m
