@@ -183,3 +183,37 @@ def test_bad_plans_give_one_line_errors(tmp_path):
     p.write_text('name = "b"\n[factors.x]\nkind = "integer"\nlow = 3\nhigh = 1\n')
     with pytest.raises(PlanError, match=r"^factors\.x\.low: 3\.0: must be < high"):
         load_plan(p)
+
+
+def test_split_by_plan_draws_one_design_per_level_with_row_seeds():
+    """The bundled stability plan: one maximin LHS of n rows per CMV position (seed · 1000 +
+    k, 20 candidates), values rounded to their digits, one perturbation seed per row."""
+    from enginecal.doe.plan import maximin_lhs
+
+    spec = load_plan("stability")
+    assert spec.kind == "testcell" and spec.split_by == "cmv"
+    t = spec.sample(5, seed=3)
+    assert t.kind == "testcell" and len(t) == 10
+    assert [r["cmv"] for r in t.rows] == ["unblocked"] * 5 + ["blocked"] * 5
+    seeds = np.random.default_rng(3).integers(0, 2**31 - 1, size=10)
+    assert [r["cycle_seed"] for r in t.rows] == [int(s) for s in seeds]
+    for k in range(2):
+        u = maximin_lhs(5, 4, seed=3 * 1000 + k, n_candidates=20)
+        rows = t.rows[5 * k:5 * k + 5]
+        assert [r["rpm"] for r in rows] == [round(1000.0 + x * 2000.0, 1) for x in u[:, 0]]
+        assert [r["ecl_btdc"] for r in rows] == [round(91.0 + x * 35.0, 2) for x in u[:, 3]]
+    assert all(r["cycles"] == 84 and r["spark_btdc"] == "mbt" for r in t.rows)
+    with pytest.raises(PlanError, match=r"^n: 60000: at most 50000 per level of cmv"):
+        spec.sample(60000, seed=0)
+
+
+def test_plan_table_round_trip_keeps_kind_and_refuses_bad_files(tmp_path):
+    t = load_plan("stability").sample(2, seed=0)
+    p = t.to_parquet(tmp_path / "s.parquet")
+    back = read_plan_table(p)
+    assert back.kind == "testcell" and back.rows == t.rows and back.plan_hash == t.plan_hash
+    (tmp_path / "junk.parquet").write_bytes(b"PAR1junk")
+    with pytest.raises(ValueError, match=r"^plan: .*not a readable parquet"):
+        read_plan_table(tmp_path / "junk.parquet")
+    with pytest.raises(ValueError, match=r"^plan: .*file not found"):
+        read_plan_table(tmp_path / "none.parquet")

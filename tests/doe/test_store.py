@@ -258,3 +258,37 @@ def test_sigkill_loses_nothing_committed_and_resume_completes(tmp_path):
         st = s.status(plan_size=n_plan)
         assert st["pending"] == 0 and st["finished"] + st["failed"] == n_plan
         assert sum(st["failure_reasons"].values()) == st["failed"]
+
+
+def test_foreign_or_corrupt_sqlite_is_refused_and_left_untouched(tmp_path):
+    from enginecal.doe.store import export_store, read_status, verify_store
+    from enginecal.errors import EnginecalError
+
+    foreign = tmp_path / "someone.sqlite"
+    con = sqlite3.connect(foreign)
+    con.execute("CREATE TABLE people (name TEXT)")
+    con.execute("INSERT INTO people VALUES ('ada')")
+    con.commit()
+    con.close()
+    before = foreign.read_bytes()
+    corrupt = tmp_path / "corrupt.sqlite"
+    corrupt.write_bytes(b"SQLite format 3\x00" + b"\x07" * 4000)
+    text = tmp_path / "notes.sqlite"
+    text.write_text("hello")
+    for path, msg in ((foreign, "not an enginecal run store"), (corrupt, "store: "),
+                      (text, "not an SQLite file")):
+        with pytest.raises(EnginecalError, match=msg):
+            _open(path)
+        with pytest.raises(EnginecalError, match=msg):
+            read_status(path)
+        with pytest.raises(EnginecalError, match=msg):
+            export_store(path, tmp_path / "x.parquet")
+    assert foreign.read_bytes() == before  # no tables added, not switched to WAL
+    assert not (tmp_path / "someone.sqlite-wal").exists()
+    assert not (tmp_path / "x.parquet").exists()
+    assert verify_store(tmp_path / "new.sqlite", allow_new=True) is None
+    with _open(tmp_path / "ours.sqlite") as s:
+        _fill(s)
+    assert verify_store(tmp_path / "ours.sqlite")["plan_name"] == "lhs-test"
+    with pytest.raises(EnginecalError, match=r"^out: .*extension must be one of"):
+        export_store(tmp_path / "ours.sqlite", tmp_path / "ours.sqlite")

@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from enginecal.errors import bad
+from enginecal.errors import EnginecalError, bad
 from enginecal.estimator import Estimator
 
 __all__ = ["CANDIDATES", "CMV_POSITIONS", "LABELS", "RESPONSE", "TABLE_COLUMNS", "CovEstimator"]
@@ -232,7 +232,9 @@ class CovEstimator(Estimator):
             except (TypeError, ValueError):
                 raise bad(v, repr(raw), "must be a number") from None
             if check_finite and not np.all(np.isfinite(arr)):
-                shown = f"{float(arr):g}" if arr.ndim == 0 else "non-finite value"
+                flat = arr.reshape(-1)
+                i = int(np.argmax(~np.isfinite(flat)))
+                shown = f"{flat[i]:g}" if flat.size == 1 else f"row {i} = {flat[i]:g}"
                 raise bad(v, shown, "must be a finite number")
             out[v] = arr
         return out
@@ -384,7 +386,10 @@ class CovEstimator(Estimator):
         eqs = state["equations"]
         if not isinstance(eqs, Mapping):
             raise TypeError("equations must be a mapping")
-        est._set_equations(eqs)
+        try:
+            est._set_equations(eqs)
+        except EnginecalError as exc:  # name the file, keep what is wrong in it
+            raise bad(source, "malformed file", str(exc)) from None
         return est
 
     def to_json(self, path: str | os.PathLike[str] | None = None) -> str:
