@@ -97,7 +97,10 @@ def _worker_main(conn, kind: str, module: str, spec_json: str) -> None:
     except Exception as exc:
         conn.send(("init_failed", _reason(exc)))
         return
-    conn.send(("ready", None))
+    try:
+        conn.send(("ready", None))
+    except OSError:
+        return
     while True:
         try:
             task = conn.recv()
@@ -106,7 +109,11 @@ def _worker_main(conn, kind: str, module: str, spec_json: str) -> None:
         if task is None:
             return
         row, warm = task
-        conn.send(("result", _run_one(runner, ctx, row, warm)))
+        result = _run_one(runner, ctx, row, warm)
+        try:
+            conn.send(("result", result))
+        except (OSError, ValueError):  # the campaign process is gone: nothing to report to
+            return
 
 
 class _Worker:

@@ -561,8 +561,7 @@ def run_stability_demo(out_dir: Path, console, n_per_cmv: int = 12, cycles: int 
     spec = load_engine(None) if spec is None else spec
     console.print(f"stability: collecting {n_per_cmv} points per CMV position, {cycles} cycles "
                   f"each (seed {seed}) …")
-    data = collect_stability_data(spec, n_per_cmv=n_per_cmv, cycles=cycles, seed=seed,
-                                  store=out_dir / "stability_runs.sqlite")
+    data = collect_stability_data(spec, n_per_cmv=n_per_cmv, cycles=cycles, seed=seed)
     data_path = write_stability_table(data, out_dir / "stability_data.parquet")
     failed = int((~data["ok"].astype(bool)).sum())
     if failed:
