@@ -227,9 +227,11 @@ def analyze(
         return
     src = info.source + (f" {info.path}" if info.path else "") + (
         f" ({info.engine})" if info.engine else "")
-    kv_table(f"{file.name}: {summary['cycles']} cycles; geometry: {src}",
-             [(k, ", ".join(map(str, v)) if isinstance(v, list) else v)
-              for k, v in summary.items()], headers=("summary", "value"))
+    geometry_rows = [("geometry", src), ("bore_mm", info.bore_mm), ("stroke_mm", info.stroke_mm),
+                     ("rod_mm", info.rod_mm), ("compression_ratio", info.compression_ratio)]
+    kv_table(f"{file.name}: {summary['cycles']} cycles",
+             [*geometry_rows, *((k, ", ".join(map(str, v)) if isinstance(v, list) else v)
+                                for k, v in summary.items())], headers=("summary", "value"))
     shown = cycles if len(cycles) <= 6 else [*cycles[:3], *cycles[-3:]]
     title = "cycles" if len(cycles) <= 6 else "first and last cycles"
     print_point_table(title, shown, _ANALYZE_CYCLE_KEYS)
