@@ -48,7 +48,7 @@ def test_concentrations_ideal_gas():
 
 def test_rate_terms_hand_computed():
     r1, r2, r3 = no_equilibrium_rate_terms(T, P, X_O, X_H, X_N2, X_NO)
-    c = P / (8.314462618 * T)
+    c = P / (8.31446261815324 * T)
     k1f = 7.6e13 * math.exp(-38000.0 / T) * 1e-6
     k2r = 1.5e9 * T * math.exp(-19500.0 / T) * 1e-6
     k3r = 2.0e14 * math.exp(-23650.0 / T) * 1e-6

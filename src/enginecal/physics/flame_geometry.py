@@ -1,6 +1,6 @@
 """Combustion-chamber geometry and spherical flame-front tables.
 
-References: physics.md §4, dissertation §2.4.2–2.4.3 (flame front area maps).
+References: docs/physics.md §4, dissertation §2.4.2–2.4.3 (flame front area maps).
 
 The chamber is the set
 
@@ -148,15 +148,37 @@ def pent_roof_volume_m3(
     roof_angle_exhaust_deg: float,
     ridge_offset_m: float = 0.0,
 ) -> float:
-    """Volume between the deck plane and a pent roof, inside the bore [m³].
+    """Volume between the deck plane and a pent roof, inside the bore.
 
     V = ∫_{−R}^{R} max(0, h_r − tan α·|x − x_r|) · 2 sqrt(R² − x²) dx in closed form (the chord
-    primitives x sqrt(R²−x²) + R² asin(x/R) and −(2/3)(R²−x²)^{3/2}). bore_m: B [m];
-    roof_height_m: ridge height h_r above the deck [m]; roof_angle_*_deg: plane angles to the deck
-    [deg]; ridge_offset_m: ridge position x_r toward the exhaust side [m].
+    primitives x sqrt(R²−x²) + R² asin(x/R) and −(2/3)(R²−x²)^{3/2}).
 
-    Checked against: scipy.integrate.quad of the same integral and, for a roof meeting the deck at
-    the bore edge (h_r = R tan α, x_r = 0), the closed form π R² h_r − (4/3) tan α R³.
+    Parameters
+    ----------
+    bore_m : float
+        Bore B [m].
+    roof_height_m : float
+        Ridge height h_r above the deck [m].
+    roof_angle_intake_deg, roof_angle_exhaust_deg : float
+        Angles of the two roof planes to the deck [deg].
+    ridge_offset_m : float
+        Ridge position x_r toward the exhaust side [m].
+
+    Returns
+    -------
+    float
+        V [m³].
+
+    Checked against scipy.integrate.quad of the same integral and, for a roof meeting the deck
+    at the bore edge (h_r = R tan α, x_r = 0), the closed form π R² h_r − (4/3) tan α R³.
+
+    Examples
+    --------
+    >>> import math
+    >>> r, t = 0.04375, math.tan(math.radians(22.0))
+    >>> v = pent_roof_volume_m3(2 * r, r * t, 22.0, 22.0)
+    >>> abs(v - (math.pi * r**2 * r * t - 4.0 / 3.0 * t * r**3)) < 1e-15
+    True
     """
     radius = 0.5 * bore_m
     t_in = math.tan(math.radians(roof_angle_intake_deg))
@@ -237,12 +259,28 @@ def _subtract(starts, ends, c0, c1):
 
 
 def fibonacci_directions(n_dir: int) -> np.ndarray:
-    """Quasi-uniform unit vectors (spherical Fibonacci lattice), shape (n_dir, 3) [-].
+    """Quasi-uniform unit vectors on the sphere (spherical Fibonacci lattice).
 
     z_i = 1 − (2i + 1)/N, azimuth i·π(3 − √5); every point carries the weight 4π/N [sr].
 
-    Checked against: Σ w = 4π and the quadrature of cap indicators (the flame tables reproduce
+    Parameters
+    ----------
+    n_dir : int
+        Number of directions N (>= 16).
+
+    Returns
+    -------
+    numpy.ndarray
+        (n_dir, 3) unit vectors [-].
+
+    Checked against Σ w = 4π and the quadrature of cap indicators (the flame tables reproduce
     the analytic sphere ∩ flat-disc volume and area, tests/physics/test_flame_geometry.py).
+
+    Examples
+    --------
+    >>> d = fibonacci_directions(100)
+    >>> d.shape, bool(abs((d**2).sum(axis=1) - 1.0).max() < 1e-12)
+    ((100, 3), True)
     """
     if n_dir < 16:
         raise ValueError(f"n_dir: {n_dir}: allowed >= 16")
@@ -274,6 +312,14 @@ class Chamber:
     dome_roof_gap_tdc_m (smallest vertical gap between the crown and the head at TDC) [m].
 
     Invalid input raises ValueError `<field>: <value>: <what is allowed>` (one line).
+    Checked against the closed-form volumes (:func:`pent_roof_volume_m3`, spherical caps):
+    ``clearance_volume_m3`` equals V_d/(r_c − 1) of the slider crank.
+
+    Examples
+    --------
+    >>> ch = Chamber.from_dimensions()          # the default 2.4 L engine's chamber
+    >>> round(ch.clearance_volume_m3 * 1e6, 2), round(float(ch.volume_m3(0.0)) * 1e6, 2)  # [cm³]
+    (72.3, 72.3)
     """
 
     bore_m: float
@@ -784,7 +830,7 @@ def _derive(p: dict[str, Any], namer: _Namer) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------------------------
-# analytic reference: sphere ∩ flat-disc cylinder (physics.md §4)
+# analytic reference: sphere ∩ flat-disc cylinder (docs/physics.md §4)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -816,20 +862,45 @@ def _arc_inside_rad(rho: float, radius: float, d: float) -> float:
 
 
 def flat_disc_sphere_intersection(r_m, bore_m, height_m, plug_radial_offset_m, plug_depth_m):
-    """Volume [m³] and area [m²] of a sphere ∩ flat-disc cylinder (analytic reference).
+    """Volume and area of a sphere ∩ flat-disc cylinder (analytic reference).
 
-    The disc is the cylinder of diameter bore_m [m] between the head plane z = 0 and the piston
-    plane z = −height_m [m]; the sphere of radius r_m [m] (float or array) is centred
-    plug_radial_offset_m [m] off the bore axis and plug_depth_m [m] below the head plane. Slicing
-    along z (physics.md §4), ρ(z) = sqrt(r² − (z − z_s)²):
+    The disc is the cylinder of diameter ``bore_m`` between the head plane z = 0 and the piston
+    plane z = −height_m; the sphere is centred ``plug_radial_offset_m`` off the bore axis and
+    ``plug_depth_m`` below the head plane. Slicing along z (docs/physics.md §4),
+    ρ(z) = sqrt(r² − (z − z_s)²):
 
         V(r) = ∫ A_lens(ρ(z), R, d) dz ,   A(r) = r ∫ φ_in(ρ(z)) dz   (dA = r dφ dz, Archimedes)
 
     with the closed-form circle–circle lens area and inside arc angle; the 1-D integrals are done
     by scipy.integrate.quad (relative tolerance 1e-11, the lens kinks as break points).
 
-    Checked against: 4/3 π r³ and 4 π r² for a sphere fully inside, and 2/3 π r³, 2 π r² for a
+    Parameters
+    ----------
+    r_m : float or array_like
+        Sphere radius [m].
+    bore_m : float
+        Cylinder diameter [m].
+    height_m : float
+        Distance between head and piston planes [m].
+    plug_radial_offset_m : float
+        Sphere centre distance from the bore axis [m].
+    plug_depth_m : float
+        Sphere centre depth below the head plane [m].
+
+    Returns
+    -------
+    tuple
+        (V [m³], A [m²]), floats or arrays of the shape of ``r_m``.
+
+    Checked against 4/3 π r³ and 4 π r² for a sphere fully inside, and 2/3 π r³, 2 π r² for a
     plug on the head plane with the sphere inside otherwise (hemisphere).
+
+    Examples
+    --------
+    >>> import math
+    >>> v, a = flat_disc_sphere_intersection(0.01, 0.0875, 0.03, 0.0, 0.015)   # fully inside
+    >>> round(float(v) / (4 / 3 * math.pi * 0.01**3), 9), round(float(a) / (4 * math.pi * 1e-4), 9)
+    (1.0, 1.0)
     """
     radius = 0.5 * float(bore_m)
     h = float(height_m)
@@ -884,17 +955,46 @@ def _column_value(tab, i, j, w):
 
 @njit(cache=True)
 def flame_radius_area(r0_m, dr_m, n_r, xp0_m, dxp_m, n_xp, volume_tab, area_tab, x_p_m, v_f_m3):
-    """Flame radius r_f [m] and front area A_f [m²] for an enflamed volume v_f_m3 [m³] at x_p_m [m].
+    """Flame radius and front area for an enflamed volume at a piston position (njit kernel).
 
-    Table arguments: radius grid r_i = r0_m + i·dr_m [m], i < n_r; piston grid
-    x_j = xp0_m + j·dxp_m [m], j < n_xp (x_p_m is clamped to it); volume_tab, area_tab (n_r, n_xp)
-    [m³, m²] (`FlameTable.kernel_args`). Linear interpolation in x_p between the two neighbouring
-    columns; the monotone V_f(r) is inverted by binary search for the r cell, then linearly within
-    the cell in V_f^{1/3} (exact for a free sphere, where V_f^{1/3} ∝ r); A_f/r² is interpolated
-    linearly in r within the same cell (again exact, 4π, for a free sphere). v_f ≤ 0 gives
-    (0, 0); v_f at or above the tabulated full volume gives (r_max, 0).
+    Linear interpolation in x_p between the two neighbouring columns; the monotone V_f(r) is
+    inverted by binary search for the r cell, then linearly within the cell in V_f^{1/3} (exact
+    for a free sphere, where V_f^{1/3} ∝ r); A_f/r² is interpolated linearly in r within the same
+    cell (again exact, 4π, for a free sphere).
 
-    Checked against: the round trip V_f(r_i) -> r_i on the table nodes and the limits (tests).
+    Parameters
+    ----------
+    r0_m, dr_m : float
+        Radius grid r_i = r0_m + i·dr_m [m].
+    n_r : int
+        Number of radii.
+    xp0_m, dxp_m : float
+        Piston grid x_j = xp0_m + j·dxp_m [m] (x_p_m is clamped to it).
+    n_xp : int
+        Number of piston positions.
+    volume_tab, area_tab : numpy.ndarray
+        (n_r, n_xp) V_f [m³] and A_f [m²] (``FlameTable.kernel_args`` gives all eight).
+    x_p_m : float
+        Piston displacement from TDC [m].
+    v_f_m3 : float
+        Enflamed volume [m³].
+
+    Returns
+    -------
+    tuple of float
+        (r_f [m], A_f [m²]); v_f <= 0 gives (0, 0); v_f at or above the tabulated full volume
+        gives (r_max, 0).
+
+    Checked against the round trip V_f(r_i) → r_i on the table nodes and the limits (tests).
+
+    Examples
+    --------
+    >>> table = build_flame_table(Chamber.from_dimensions(), n_r=9, n_xp=2, n_dir=400, n_phi=16)
+    >>> flame_radius_area(*table.kernel_args, 0.0, 0.0)
+    (0.0, 0.0)
+    >>> r, a = flame_radius_area(*table.kernel_args, 0.0, 1e-6)          # 1 cm³ at TDC
+    >>> 0.0 < r < table.r_max_m and a > 0.0
+    True
     """
     if v_f_m3 <= 0.0:
         return 0.0, 0.0
@@ -944,7 +1044,13 @@ class FlameTable:
     V_f = vol(sphere ∩ chamber) [m³]; area_m2 (n_r, n_xp) flame-front area A_f = area(sphere
     surface ∩ chamber) [m²]; chamber_volume_m3 (n_xp,) exact chamber volume [m³];
     plug_xyz_m (3,) flame centre [m]; n_dir, n_phi: ray directions (volume) and azimuths
-    (area) used to build it.
+    (area) used to build it. Built by :func:`build_flame_table`, checked there.
+
+    Examples
+    --------
+    >>> table = build_flame_table(Chamber.from_dimensions(), n_r=9, n_xp=2, n_dir=400, n_phi=16)
+    >>> table.volume_m3.shape, round(table.r_max_m * 1e3, 1)     # [-], [mm]
+    ((9, 2), 124.8)
     """
 
     r_m: np.ndarray
@@ -1268,12 +1374,7 @@ def _farthest_distance_m(chamber: Chamber, centre: np.ndarray) -> float:
 
 def build_flame_table(chamber: Chamber, plug_xyz_m=None, n_r: int = 241, n_xp: int = 81,
                       n_dir: int = 12000, n_phi: int = 720) -> FlameTable:
-    """Tabulate V_f(r, x_p) [m³] and A_f(r, x_p) [m²] for a sphere centred at the spark gap.
-
-    chamber: the Chamber; plug_xyz_m: flame centre (3,) [m] (None = chamber.spark_plug_xyz_m; the
-    plug body stays on the chamber's plug axis); n_r radii from 0 to the farthest chamber point
-    over all piston positions [m]; n_xp piston displacements 0..stroke [m]; n_dir ray directions
-    for the volume; n_phi azimuths (over 2π) for the area.
+    """Tabulate V_f(r, x_p) and A_f(r, x_p) for a sphere centred at the spark gap.
 
     Volume: each ray of a spherical Fibonacci lattice (weight 4π/n_dir [sr]) is clipped exactly
     against every wall (bore, roof planes / deck, crown plane, dome, plug body) into its inside
@@ -1281,15 +1382,43 @@ def build_flame_table(chamber: Chamber, plug_xyz_m=None, n_r: int = 241, n_xp: i
     ∫ min(r, d(n))³/3 dΩ where the chamber is star-shaped from the plug, and still exact in the
     shadow behind the plug body, where a ray re-enters the chamber.
     Area: A_f(r) = r² ∫ [r n inside] dΩ, with the polar-angle integral done in closed form in each
-    meridian half-plane (`_meridian_solid_angle`) and the periodic midpoint rule in azimuth. A
+    meridian half-plane (``_meridian_solid_angle``) and the periodic midpoint rule in azimuth. A
     point-sampled ray count would give a staircase with errors of several % where A_f is small;
     the meridian form is smooth and converges fast. A_f = dV_f/dr then holds to the quadrature
     accuracy (checked in the tests).
 
-    Checked against: `flat_disc_sphere_intersection` (flat head and piston, central and off-axis
-    plug), V_f(r_max) = `Chamber.volume_m3` (= V_c + π B² x_p/4), A_f ≈ dV_f/dr, and
-    Monte-Carlo volumes of sphere ∩ chamber from `Chamber.contains`
+    Parameters
+    ----------
+    chamber : Chamber
+        The combustion chamber.
+    plug_xyz_m : array_like, optional
+        Flame centre (3,) [m] (None = chamber.spark_plug_xyz_m; the plug body stays on the
+        chamber's plug axis).
+    n_r : int
+        Radii from 0 to the farthest chamber point over all piston positions.
+    n_xp : int
+        Piston displacements 0..stroke.
+    n_dir : int
+        Ray directions for the volume.
+    n_phi : int
+        Azimuths (over 2π) for the area.
+
+    Returns
+    -------
+    FlameTable
+        V_f [m³] and A_f [m²] on the (r [m], x_p [m]) grid.
+
+    Checked against :func:`flat_disc_sphere_intersection` (flat head and piston, central and
+    off-axis plug), V_f(r_max) = ``Chamber.volume_m3`` (= V_c + π B² x_p/4), A_f ≈ dV_f/dr, and
+    Monte-Carlo volumes of sphere ∩ chamber from ``Chamber.contains``
     (tests/physics/test_flame_geometry.py).
+
+    Examples
+    --------
+    >>> ch = Chamber.from_dimensions()
+    >>> table = build_flame_table(ch, n_r=9, n_xp=2, n_dir=400, n_phi=16)
+    >>> bool(abs(table.volume_m3[-1, 0] / ch.volume_m3(0.0) - 1.0) < 0.01)   # whole chamber
+    True
     """
     if n_r < 3:
         raise ValueError(f"n_r: {n_r}: allowed >= 3")

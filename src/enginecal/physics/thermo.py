@@ -1,4 +1,4 @@
-"""Thermodynamic properties of the two-zone cylinder gases (physics.md §5.2, §5.3).
+"""Thermodynamic properties of the two-zone cylinder gases (docs/physics.md §5.2, §5.3).
 
 Three layers, all numpy + numba (Cantera is used only offline, by
 ``scripts/build_thermo_tables.py``, which writes the data files read here):
@@ -9,8 +9,9 @@ Three layers, all numpy + numba (Cantera is used only offline, by
    ``h/RT = a1 + a2T/2 + a3T²/3 + a4T³/4 + a5T⁴/5 + a6/T``,
    ``s0/R = a1 lnT + a2T + a3T²/2 + a4T³/3 + a5T⁴/4 + a7``.
    Enthalpies are **absolute** (formation included; elements in their standard state have h = 0
-   at 298.15 K), so ``u_b − u_u`` carries the heat of combustion (physics.md §5.1). The standard
-   pressure of this data set is ``P_REF_PA`` = 101325 Pa (Cantera's value for ``nasa_gas.yaml``).
+   at 298.15 K), so ``u_b − u_u`` carries the heat of combustion (docs/physics.md §5.1). The
+   standard pressure of this data set is ``P_REF_PA`` = 101325 Pa (Cantera's value for
+   ``nasa_gas.yaml``).
    Checked against NIST-JANAF (Chase 1998) cp and H − H(298.15) within 0.5 %.
 2. **Frozen mixtures**: air (``AIR_MOLE_FRACTIONS``), the stoichiometry of a CnHm fuel, the frozen
    residual (complete-combustion products at φ; rich: CO and H2 from the water–gas shift with
@@ -42,16 +43,22 @@ from types import MappingProxyType
 import numpy as np
 from numba import njit
 
+from enginecal.constants import GAS_CONSTANT_J_PER_MOL_K as _R_U
+from enginecal.constants import P_STANDARD_PA
+
 # --------------------------------------------------------------------------------------------
 # Constants and data files
 # --------------------------------------------------------------------------------------------
 
-#: Molar gas constant R_u [J/mol/K] (CODATA 2018, exact; the value Cantera 3.2 uses).
-GAS_CONSTANT_J_PER_MOL_K = 8.31446261815324
-#: Standard-state pressure of the NASA data in nasa7.json [Pa] (checked on load).
-P_REF_PA = 101325.0
+#: Molar gas constant R_u [J/mol/K] (CODATA 2018, exact; the value Cantera 3.2 uses); the one
+#: definition is ``enginecal.constants.GAS_CONSTANT_J_PER_MOL_K``.
+GAS_CONSTANT_J_PER_MOL_K = _R_U
+#: Standard-state pressure of the NASA data in nasa7.json [Pa] (checked on load); the one
+#: definition is ``enginecal.constants.P_STANDARD_PA``.
+P_REF_PA = P_STANDARD_PA
 #: Dry air by mole [-]: O2 0.2095, N2 0.7809, Ar 0.0096 (the 0.0093 Ar and ~0.0004 CO2 of dry
-#: air are lumped into Ar so the fractions sum to 1; physics.md §5.3 quotes 0.2095/0.7809/0.0093).
+#: air are lumped into Ar so the fractions sum to 1; docs/physics.md §5.3 quotes
+#: 0.2095/0.7809/0.0093).
 AIR_MOLE_FRACTIONS: Mapping[str, float] = MappingProxyType(
     {"O2": 0.2095, "N2": 0.7809, "AR": 0.0096}
 )
@@ -75,8 +82,20 @@ _T_HI_K = 6000.0
 def set_data_dir(path: str | Path | None = None) -> None:
     """Read nasa7.json / burned_equilibrium.npz from ``path`` (None: the bundled data folder).
 
-    Clears the cached species data and table. Used by scripts/build_thermo_tables.py, which
-    writes the files before it reads them back. No physics; not checked against anything.
+    Parameters
+    ----------
+    path : str or Path, optional
+        Folder holding the data files; None restores the bundled folder.
+
+    Returns
+    -------
+    None
+        Clears the cached species data and table. Used by scripts/build_thermo_tables.py, which
+        writes the files before it reads them back. No physics, hence nothing to check against.
+
+    Examples
+    --------
+    >>> set_data_dir(None)        # the bundled data (the default)
     """
     global _data_dir
     _data_dir = _BUNDLED_DATA_DIR if path is None else Path(path)
@@ -115,7 +134,20 @@ def _species_table() -> dict[str, _Species]:
 
 
 def species_names() -> tuple[str, ...]:
-    """Names of the species in nasa7.json (enginecal spelling: "AR", "C8H18", ...)."""
+    """Names of the species in nasa7.json (enginecal spelling: "AR", "C8H18", ...).
+
+    Returns
+    -------
+    tuple of str
+        The species, in file order.
+
+    Checked against the species list written by scripts/build_thermo_tables.py (tests).
+
+    Examples
+    --------
+    >>> species_names()[:4]
+    ('N2', 'O2', 'AR', 'CO2')
+    """
     return tuple(_species_table())
 
 
@@ -128,7 +160,25 @@ def _species(name: str) -> _Species:
 
 
 def element_molar_mass_kg_per_mol(element: str) -> float:
-    """Atomic weight of an element (C, H, O, N, Ar) [kg/mol], Cantera's values (IUPAC)."""
+    """Atomic weight of an element, Cantera's (IUPAC) values.
+
+    Parameters
+    ----------
+    element : str
+        One of C, H, O, N, Ar.
+
+    Returns
+    -------
+    float
+        Atomic weight [kg/mol].
+
+    Checked against the IUPAC standard atomic weights (C 12.011 g/mol, H 1.008 g/mol).
+
+    Examples
+    --------
+    >>> round(element_molar_mass_kg_per_mol("C") * 1e3, 3)   # [g/mol]
+    12.011
+    """
     masses = _nasa_doc()["element_molar_mass_kg_per_mol"]
     if element not in masses:
         raise ValueError(f"element: {element!r}: one of {', '.join(masses)}")
@@ -136,12 +186,48 @@ def element_molar_mass_kg_per_mol(element: str) -> float:
 
 
 def species_composition(name: str) -> dict[str, float]:
-    """Atoms per molecule of a species, e.g. {"C": 8, "H": 18} for C8H18 [-]."""
+    """Atoms per molecule of a species.
+
+    Parameters
+    ----------
+    name : str
+        Species name (aliases such as "IC8H18" accepted).
+
+    Returns
+    -------
+    dict of str to float
+        {element: atoms per molecule} [-].
+
+    Checked against the chemical formula (element conservation tests use it).
+
+    Examples
+    --------
+    >>> species_composition("C8H18")
+    {'C': 8.0, 'H': 18.0}
+    """
     return dict(_species(name).composition)
 
 
 def molar_mass_kg_per_mol(name: str) -> float:
-    """Molar mass of a species [kg/mol] (Cantera, from IUPAC atomic weights; CO2: 0.044009)."""
+    """Molar mass of a species (Cantera, from IUPAC atomic weights).
+
+    Parameters
+    ----------
+    name : str
+        Species name.
+
+    Returns
+    -------
+    float
+        Molar mass [kg/mol].
+
+    Checked against the sum of the IUPAC atomic weights of its formula (CO2: 44.009 g/mol).
+
+    Examples
+    --------
+    >>> molar_mass_kg_per_mol("CO2")
+    0.044009
+    """
     return _species(name).molar_mass
 
 
@@ -154,11 +240,28 @@ def _out(v: np.ndarray, t_k) -> float | np.ndarray:
 
 
 def species_cp_j_per_mol_k(name: str, t_k) -> float | np.ndarray:
-    """Molar isobaric heat capacity cp(T) [J/mol/K] of a species from its NASA-7 fit.
+    """Molar isobaric heat capacity cp(T) of a species from its NASA-7 fit.
 
-    t_k [K], scalar or array (the polynomials are valid over 200–6000 K and are evaluated as they
-    are outside). Checked against NIST-JANAF (Chase 1998) cp within 0.5 % at 300, 1000, 2000 K
-    (N2, O2, Ar, CO2; e.g. CO2 cp(1000 K) = 54.308 J/mol/K).
+    Parameters
+    ----------
+    name : str
+        Species name.
+    t_k : float or array_like
+        Temperature [K] (the polynomials are valid over 200–6000 K and evaluated as they are
+        outside).
+
+    Returns
+    -------
+    float or numpy.ndarray
+        cp [J/(mol K)], the shape of ``t_k``.
+
+    Checked against NIST-JANAF (Chase 1998) cp within 0.5 % at 300, 1000, 2000 K (N2, O2, Ar,
+    CO2; e.g. CO2 cp(1000 K) = 54.308 J/(mol K)).
+
+    Examples
+    --------
+    >>> round(species_cp_j_per_mol_k("CO2", 1000.0), 2)
+    54.32
     """
     sp = _species(name)
     t = np.asarray(t_k, dtype=np.float64)
@@ -168,10 +271,27 @@ def species_cp_j_per_mol_k(name: str, t_k) -> float | np.ndarray:
 
 
 def species_h_j_per_mol(name: str, t_k) -> float | np.ndarray:
-    """Absolute molar enthalpy h(T) [J/mol] (formation included, NASA datum) of a species.
+    """Absolute molar enthalpy h(T) of a species (formation included, NASA datum).
 
-    t_k [K], scalar or array. Checked against NIST-JANAF H(T) − H(298.15 K) within 0.5 % at
-    1000 and 2000 K and against the JANAF formation enthalpy of CO2 (−393.52 kJ/mol) at 298.15 K.
+    Parameters
+    ----------
+    name : str
+        Species name.
+    t_k : float or array_like
+        Temperature [K].
+
+    Returns
+    -------
+    float or numpy.ndarray
+        h [J/mol].
+
+    Checked against NIST-JANAF H(T) − H(298.15 K) within 0.5 % at 1000 and 2000 K and the JANAF
+    formation enthalpy of CO2 (−393.52 kJ/mol) at 298.15 K.
+
+    Examples
+    --------
+    >>> round(species_h_j_per_mol("CO2", 298.15) / 1e3, 1)   # [kJ/mol]
+    -393.5
     """
     sp = _species(name)
     t = np.asarray(t_k, dtype=np.float64)
@@ -184,10 +304,27 @@ def species_h_j_per_mol(name: str, t_k) -> float | np.ndarray:
 
 
 def species_s0_j_per_mol_k(name: str, t_k) -> float | np.ndarray:
-    """Standard molar entropy s0(T) [J/mol/K] of a species at P_REF_PA = 101325 Pa.
+    """Standard molar entropy s0(T) of a species at P_REF_PA = 101325 Pa.
 
-    t_k [K], scalar or array. Checked: d s0/dT = cp/T (the NASA-7 identity) by finite
-    difference, and the mixture sum against Cantera's entropy (thermo_reference.json).
+    Parameters
+    ----------
+    name : str
+        Species name.
+    t_k : float or array_like
+        Temperature [K].
+
+    Returns
+    -------
+    float or numpy.ndarray
+        s0 [J/(mol K)].
+
+    Checked against the NASA-7 identity d s0/dT = cp/T by finite difference, the mixture sum
+    against Cantera's entropy (thermo_reference.json), and JANAF s0(N2, 298.15 K) = 191.61.
+
+    Examples
+    --------
+    >>> round(species_s0_j_per_mol_k("N2", 298.15), 2)
+    191.61
     """
     sp = _species(name)
     t = np.asarray(t_k, dtype=np.float64)
@@ -217,7 +354,26 @@ def _check_air(air: Mapping[str, float] | None) -> dict[str, float]:
 
 
 def air_molar_mass_kg_per_mol(air: Mapping[str, float] | None = None) -> float:
-    """Molar mass of air [kg/mol] (AIR_MOLE_FRACTIONS: 0.028963; physics.md 28.96 g/mol)."""
+    """Molar mass of air.
+
+    Parameters
+    ----------
+    air : mapping, optional
+        Mole fractions of O2, N2, AR (default AIR_MOLE_FRACTIONS).
+
+    Returns
+    -------
+    float
+        M_air [kg/mol] (0.028963 for AIR_MOLE_FRACTIONS).
+
+    Checked against docs/physics.md §5.3 (28.96 g/mol) and ``enginecal.constants``'
+    28.965 g/mol for CIPM dry air within 0.01 %.
+
+    Examples
+    --------
+    >>> round(air_molar_mass_kg_per_mol() * 1e3, 3)   # [g/mol]
+    28.963
+    """
     return sum(x * molar_mass_kg_per_mol(k) for k, x in _check_air(air).items())
 
 
@@ -227,7 +383,25 @@ def _check_fuel(n_c: float, n_h: float) -> None:
 
 
 def stoich_o2_mol_per_mol_fuel(n_c: float = 8.0, n_h: float = 18.0) -> float:
-    """O2 for complete combustion of one CnHm molecule, n + m/4 [mol/mol] (atom balance)."""
+    """O2 for complete combustion of one CnHm molecule, n + m/4.
+
+    Parameters
+    ----------
+    n_c, n_h : float
+        Carbon and hydrogen atoms per fuel molecule (default iso-octane C8H18).
+
+    Returns
+    -------
+    float
+        O2 [mol per mol fuel].
+
+    Checked against the atom balance CnHm + (n + m/4) O2 → n CO2 + m/2 H2O.
+
+    Examples
+    --------
+    >>> stoich_o2_mol_per_mol_fuel(8.0, 18.0)
+    12.5
+    """
     _check_fuel(n_c, n_h)
     return n_c + 0.25 * n_h
 
@@ -235,12 +409,29 @@ def stoich_o2_mol_per_mol_fuel(n_c: float = 8.0, n_h: float = 18.0) -> float:
 def stoich_afr(
     n_c: float = 8.0, n_h: float = 18.0, air: Mapping[str, float] | None = None
 ) -> float:
-    """Stoichiometric air/fuel mass ratio of a CnHm fuel [-].
+    """Stoichiometric air/fuel mass ratio of a CnHm fuel.
 
-    (A/F)_st = (n + m/4)/x_O2 · M_air / (n M_C + m M_H). n_c, n_h: atoms per fuel molecule
-    (default C8H18); air: mole fractions of O2, N2, AR (default AIR_MOLE_FRACTIONS).
-    Checked against physics.md §5.3 (computed with Cantera): 15.12 for iso-octane in dry air with
-    Ar, 15.03 for air = O2 + 3.76 N2.
+    (A/F)_st = (n + m/4)/x_O2 · M_air / (n M_C + m M_H).
+
+    Parameters
+    ----------
+    n_c, n_h : float
+        Atoms per fuel molecule (default C8H18).
+    air : mapping, optional
+        Mole fractions of O2, N2, AR (default AIR_MOLE_FRACTIONS).
+
+    Returns
+    -------
+    float
+        (A/F)_st [-].
+
+    Checked against docs/physics.md §5.3 (computed with Cantera): 15.12 for iso-octane in dry
+    air with Ar, 15.03 for air = O2 + 3.76 N2.
+
+    Examples
+    --------
+    >>> round(stoich_afr(), 2)
+    15.13
     """
     a = _check_air(air)
     o2 = stoich_o2_mol_per_mol_fuel(n_c, n_h)
@@ -249,7 +440,25 @@ def stoich_afr(
 
 
 def fuel_atoms(fuel: str = DEFAULT_FUEL) -> tuple[float, float]:
-    """(n_c, n_h) of a hydrocarbon species in nasa7.json, e.g. (8, 18) for C8H18."""
+    """(n_c, n_h) of a hydrocarbon species in nasa7.json.
+
+    Parameters
+    ----------
+    fuel : str
+        Species name (default C8H18).
+
+    Returns
+    -------
+    tuple of float
+        (n_c, n_h) [-]; a species with other elements raises ValueError.
+
+    Checked against the species formula.
+
+    Examples
+    --------
+    >>> fuel_atoms("C8H18")
+    (8.0, 18.0)
+    """
     comp = species_composition(fuel)
     if set(comp) - {"C", "H"}:
         raise ValueError(f"fuel: {fuel!r}: must be a hydrocarbon CnHm")
@@ -257,7 +466,25 @@ def fuel_atoms(fuel: str = DEFAULT_FUEL) -> tuple[float, float]:
 
 
 def max_phi(n_c: float = 8.0, n_h: float = 18.0) -> float:
-    """Richest φ with enough oxygen to burn all carbon to CO, 2(n + m/4)/n [-] (∞ for H2)."""
+    """Richest φ with enough oxygen to burn all carbon to CO, 2(n + m/4)/n (∞ for H2).
+
+    Parameters
+    ----------
+    n_c, n_h : float
+        Atoms per fuel molecule.
+
+    Returns
+    -------
+    float
+        φ_max [-].
+
+    Checked against the oxygen balance of CnHm + (n + m/4)/φ O2 → n CO + ... at the limit.
+
+    Examples
+    --------
+    >>> max_phi(8.0, 18.0)
+    3.125
+    """
     o2 = stoich_o2_mol_per_mol_fuel(n_c, n_h)
     return math.inf if n_c == 0.0 else 2.0 * o2 / n_c
 
@@ -269,16 +496,39 @@ def residual_moles_per_mol_fuel(
     k_wgs: float = WGS_K,
     air: Mapping[str, float] | None = None,
 ) -> dict[str, float]:
-    """Frozen complete-combustion products of CnHm + air at φ [mol per mol fuel].
+    """Frozen complete-combustion products of CnHm + air at φ.
 
-    Lean / stoichiometric (φ ≤ 1): n CO2 + m/2 H2O + (n + m/4)(1/φ − 1) O2 + N2 + AR.
+    Lean / stoichiometric (φ <= 1): n CO2 + m/2 H2O + (n + m/4)(1/φ − 1) O2 + N2 + AR.
     Rich (φ > 1): no O2; CO c, CO2 n − c, H2O F + c, H2 E − c from the C, H, O balances, with
     E = 2(n + m/4)(φ − 1)/φ the oxygen-atom deficit and F = 2(n + m/4)/φ − 2n, and the water–gas
     shift K = x_CO x_H2O / (x_CO2 x_H2) = k_wgs (Heywood (1988) convention, UNSOURCED here):
     (K − 1) c² − β c + K n E = 0, β = F + K(n + E), taking the root that vanishes with E in the
     cancellation-free form c = 2KnE / (β + sqrt(β² − 4(K − 1)KnE)). N2 and AR pass through.
-    Checked: element conservation against the reactants (test), the WGS ratio equals k_wgs,
-    continuity at φ = 1.
+
+    Parameters
+    ----------
+    phi : float
+        Fuel/air equivalence ratio [-], > 0 and below :func:`max_phi`.
+    n_c, n_h : float
+        Atoms per fuel molecule (default C8H18).
+    k_wgs : float
+        Water–gas shift constant [-].
+    air : mapping, optional
+        Mole fractions of O2, N2, AR.
+
+    Returns
+    -------
+    dict of str to float
+        {species: mol per mol fuel} for CO2, H2O, CO, H2, O2, N2, AR.
+
+    Checked against element conservation with the reactants (tests), the WGS ratio equal to
+    k_wgs, and continuity at φ = 1.
+
+    Examples
+    --------
+    >>> n = residual_moles_per_mol_fuel(1.0)
+    >>> n["CO2"], n["H2O"], n["O2"]
+    (8.0, 9.0, 0.0)
     """
     if not (phi > 0.0 and phi < max_phi(n_c, n_h)):
         raise ValueError(f"phi: {phi}: must be > 0 and < {max_phi(n_c, n_h):.6g} (C to CO limit)")
@@ -316,11 +566,26 @@ def frozen_residual_mole_fractions(
     k_wgs: float = WGS_K,
     air: Mapping[str, float] | None = None,
 ) -> dict[str, float]:
-    """Mole fractions [-] of the frozen residual (complete-combustion products) at φ.
+    """Mole fractions of the frozen residual (complete-combustion products) at φ.
 
-    See ``residual_moles_per_mol_fuel`` (same arguments); the fractions sum to 1. Checked:
-    element conservation and the WGS ratio (tests). This is also the composition the burned-gas
-    table build starts each equilibrium from and the residual of thermo_reference.json.
+    Parameters
+    ----------
+    phi, n_c, n_h, k_wgs, air
+        As :func:`residual_moles_per_mol_fuel`.
+
+    Returns
+    -------
+    dict of str to float
+        {species: x_i} [-], summing to 1. This is also the composition the burned-gas table build
+        starts each equilibrium from and the residual of thermo_reference.json.
+
+    Checked against element conservation and the WGS ratio (tests).
+
+    Examples
+    --------
+    >>> x = frozen_residual_mole_fractions(1.0)
+    >>> round(sum(x.values()), 12), round(x["CO2"], 4)
+    (1.0, 0.1247)
     """
     n = residual_moles_per_mol_fuel(phi, n_c, n_h, k_wgs, air)
     total = sum(n.values())
@@ -353,6 +618,12 @@ class GasMixture:
     The Python methods (cp, h, u, s0 and their unit-named forms) sum the species functions;
     the njit kernels ``nasa7_*`` evaluate ``coeffs``. Checked: the two agree to 1e-12 and match
     Cantera's mixture cp, h, u, s (thermo_reference.json) to 1e-6.
+
+    Examples
+    --------
+    >>> n2 = GasMixture({"N2": 1.0})
+    >>> round(float(n2.cp_j_per_kg_k(300.0)), 1), round(float(n2.gamma(300.0)), 3)  # [J/(kg K)]
+    (1039.7, 1.4)
     """
 
     def __init__(self, mass_fractions: Mapping[str, float]):
@@ -469,7 +740,26 @@ class GasMixture:
 
 
 def air_mixture(air: Mapping[str, float] | None = None) -> GasMixture:
-    """Frozen air (default AIR_MOLE_FRACTIONS) as a GasMixture."""
+    """Frozen air as a :class:`GasMixture`.
+
+    Parameters
+    ----------
+    air : mapping, optional
+        Mole fractions of O2, N2, AR (default AIR_MOLE_FRACTIONS).
+
+    Returns
+    -------
+    GasMixture
+        The mixture.
+
+    Checked against R_air = 287.05 J/(kg K) (ISO 2533) within 0.01 % and γ(300 K) = 1.400.
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> round(float(air.r_j_per_kg_k), 2), round(air.gamma(300.0), 3)
+    (287.07, 1.4)
+    """
     return GasMixture.from_mole_fractions(_check_air(air))
 
 
@@ -484,6 +774,12 @@ class UnburnedMixture(GasMixture):
     ``afr_stoich``, ``fuel_air_ratio``, ``fuel_mass_fraction`` (of the whole charge).
     Checked: mass fractions equal Cantera's ``set_equivalence_ratio`` + residual mix, and cp, h,
     u, s equal Cantera's mixture values (thermo_reference.json), see GasMixture.
+
+    Examples
+    --------
+    >>> charge = UnburnedMixture(1.0, 0.10)
+    >>> round(charge.fuel_mass_fraction, 4), round(float(charge.gamma(300.0)), 3)
+    (0.0558, 1.357)
     """
 
     def __init__(self, phi: float, x_res: float = 0.0, fuel: str = DEFAULT_FUEL):
@@ -525,11 +821,33 @@ class UnburnedMixture(GasMixture):
 
 @njit(cache=True)
 def nasa7_cp_mass(coeffs, t_mid, r, t):
-    """cp(T) = r (a1 + a2 T + a3 T² + a4 T³ + a5 T⁴) [J/kg/K].
+    """cp(T) = r (a1 + a2 T + a3 T² + a4 T³ + a5 T⁴) of a frozen mixture (njit kernel).
 
-    coeffs: (2, 7) float64 (row 0 for T <= t_mid [K], row 1 above; Cantera's rule),
-    r: R_mix [J/kg/K], t [K]. Checked: equals the species sum Σ Y_i cp_i/M_i
-    (GasMixture.cp_j_per_kg_k) to 1e-12 and Cantera's mixture cp.
+    Parameters
+    ----------
+    coeffs : numpy.ndarray
+        (2, 7) float64 NASA-7 coefficients (row 0 for T <= t_mid, row 1 above; Cantera's rule),
+        e.g. :attr:`GasMixture.coeffs`.
+    t_mid : float
+        Switch temperature [K].
+    r : float
+        Specific gas constant R_mix [J/(kg K)].
+    t : float
+        Temperature [K].
+
+    Returns
+    -------
+    float
+        cp [J/(kg K)].
+
+    Checked against the species sum Σ Y_i cp_i/M_i (GasMixture.cp_j_per_kg_k) to 1e-12 and
+    Cantera's mixture cp.
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> round(nasa7_cp_mass(air.coeffs, air.t_mid_k, air.r_j_per_kg_k, 300.0), 1)
+    1004.7
     """
     j = 0 if t <= t_mid else 1
     poly = coeffs[j, 3] + t * coeffs[j, 4]
@@ -540,9 +858,25 @@ def nasa7_cp_mass(coeffs, t_mid, r, t):
 
 @njit(cache=True)
 def nasa7_h_mass(coeffs, t_mid, r, t):
-    """Absolute h(T) = r T (a1 + a2 T/2 + ... + a5 T⁴/5 + a6/T) [J/kg]; arguments as nasa7_cp_mass.
+    """Absolute h(T) = r T (a1 + a2 T/2 + ... + a5 T⁴/5 + a6/T) of a frozen mixture.
 
-    Checked: equals the species sum Σ Y_i h_i/M_i to 1e-12 relative and Cantera's mixture h.
+    Parameters
+    ----------
+    coeffs, t_mid, r, t
+        As :func:`nasa7_cp_mass` (t [K]).
+
+    Returns
+    -------
+    float
+        h [J/kg], NASA datum (elements in their standard state have h = 0 at 298.15 K).
+
+    Checked against the species sum Σ Y_i h_i/M_i to 1e-12 relative and Cantera's mixture h.
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> abs(nasa7_h_mass(air.coeffs, air.t_mid_k, air.r_j_per_kg_k, 298.15)) < 1.0   # [J/kg]
+    True
     """
     j = 0 if t <= t_mid else 1
     poly = coeffs[j, 3] * 0.25 + t * coeffs[j, 4] * 0.2
@@ -554,19 +888,54 @@ def nasa7_h_mass(coeffs, t_mid, r, t):
 
 @njit(cache=True)
 def nasa7_u_mass(coeffs, t_mid, r, t):
-    """Absolute u(T) = h(T) − r T [J/kg] (ideal gas); arguments as nasa7_cp_mass.
+    """Absolute u(T) = h(T) − r T of a frozen ideal-gas mixture.
 
-    Checked: equals the species sum; du/dT = cp − r by finite difference (tests).
+    Parameters
+    ----------
+    coeffs, t_mid, r, t
+        As :func:`nasa7_cp_mass` (t [K]).
+
+    Returns
+    -------
+    float
+        u [J/kg].
+
+    Checked against the species sum and du/dT = cp − r by finite difference (tests).
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> args = (air.coeffs, air.t_mid_k, air.r_j_per_kg_k)
+    >>> round((nasa7_u_mass(*args, 301.0) - nasa7_u_mass(*args, 299.0)) / 2.0)   # cv [J/(kg K)]
+    718
     """
     return nasa7_h_mass(coeffs, t_mid, r, t) - r * t
 
 
 @njit(cache=True)
 def nasa7_s0_mass(coeffs, t_mid, r, t):
-    """s0(T) = r (a1 ln T + a2 T + a3 T²/2 + a4 T³/3 + a5 T⁴/4 + a7) [J/kg/K] at P_REF_PA.
+    """s0(T) = r (a1 ln T + a2 T + a3 T²/2 + a4 T³/3 + a5 T⁴/4 + a7) at P_REF_PA.
 
-    With GasMixture.coeffs, a7 includes the ideal mixing entropy. Checked: equals
-    GasMixture.s0_j_per_kg_k to 1e-12 and Cantera's mixture entropy at 101325 Pa to 1e-6.
+    With :attr:`GasMixture.coeffs`, a7 includes the ideal mixing entropy.
+
+    Parameters
+    ----------
+    coeffs, t_mid, r, t
+        As :func:`nasa7_cp_mass` (t [K]).
+
+    Returns
+    -------
+    float
+        s0 [J/(kg K)].
+
+    Checked against GasMixture.s0_j_per_kg_k to 1e-12 and Cantera's mixture entropy at
+    101325 Pa to 1e-6.
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> round(nasa7_s0_mass(air.coeffs, air.t_mid_k, air.r_j_per_kg_k, 300.0))
+    6870
     """
     j = 0 if t <= t_mid else 1
     poly = coeffs[j, 3] / 3.0 + t * coeffs[j, 4] * 0.25
@@ -612,30 +981,98 @@ def _nasa7_invert(coeffs, t_mid, r, target, t_guess, kind):
 
 @njit(cache=True)
 def nasa7_t_from_u(coeffs, t_mid, r, u, t_guess):
-    """Temperature [K] with u(T) = u [J/kg]: Newton on nasa7_u_mass, bracketed in 100–6000 K.
+    """Temperature with u(T) = u: Newton on :func:`nasa7_u_mass`, bracketed in 100–6000 K.
 
-    t_guess [K] (replaced by 1000 K outside the bracket). Falls back to bisection when a Newton
-    step leaves the current bracket; converges to 1e-10 relative. A target outside
-    [u(100 K), u(6000 K)] returns the nearer bound. Checked: inverts nasa7_u_mass (tests).
+    Falls back to bisection when a Newton step leaves the current bracket; converges to 1e-10
+    relative. A target outside [u(100 K), u(6000 K)] returns the nearer bound.
+
+    Parameters
+    ----------
+    coeffs, t_mid, r
+        As :func:`nasa7_cp_mass`.
+    u : float
+        Target specific internal energy [J/kg].
+    t_guess : float
+        Start [K] (replaced by 1000 K outside the bracket).
+
+    Returns
+    -------
+    float
+        T [K].
+
+    Checked against the forward function: it inverts nasa7_u_mass (tests).
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> args = (air.coeffs, air.t_mid_k, air.r_j_per_kg_k)
+    >>> round(nasa7_t_from_u(*args, nasa7_u_mass(*args, 800.0), 1000.0), 6)
+    800.0
     """
     return _nasa7_invert(coeffs, t_mid, r, u, t_guess, 0)
 
 
 @njit(cache=True)
 def nasa7_t_from_h(coeffs, t_mid, r, h, t_guess):
-    """Temperature [K] with h(T) = h [J/kg]; same method and guards as nasa7_t_from_u.
+    """Temperature with h(T) = h; same method and guards as :func:`nasa7_t_from_u`.
 
-    Checked: inverts nasa7_h_mass (tests).
+    Parameters
+    ----------
+    coeffs, t_mid, r
+        As :func:`nasa7_cp_mass`.
+    h : float
+        Target specific enthalpy [J/kg].
+    t_guess : float
+        Start [K].
+
+    Returns
+    -------
+    float
+        T [K].
+
+    Checked against the forward function: it inverts nasa7_h_mass (tests).
+
+    Examples
+    --------
+    >>> air = air_mixture()
+    >>> args = (air.coeffs, air.t_mid_k, air.r_j_per_kg_k)
+    >>> round(nasa7_t_from_h(*args, nasa7_h_mass(*args, 800.0), 1000.0), 6)
+    800.0
     """
     return _nasa7_invert(coeffs, t_mid, r, h, t_guess, 1)
 
 
 @njit(cache=True)
 def nasa7_t_from_s0(coeffs, t_mid, r, s0, t_guess):
-    """Temperature [K] with s0(T) = s0 [J/kg/K]; same method and guards as nasa7_t_from_u.
+    """Temperature with s0(T) = s0; same method and guards as :func:`nasa7_t_from_u`.
 
     For an isentropic change of a frozen mixture from (T1, p1) to p2 use
-    s0 = s0(T1) + r ln(p2/p1). Checked: inverts nasa7_s0_mass (tests).
+    s0 = s0(T1) + r ln(p2/p1).
+
+    Parameters
+    ----------
+    coeffs, t_mid, r
+        As :func:`nasa7_cp_mass`.
+    s0 : float
+        Target standard entropy [J/(kg K)].
+    t_guess : float
+        Start [K].
+
+    Returns
+    -------
+    float
+        T [K].
+
+    Checked against the forward function: it inverts nasa7_s0_mass (tests).
+
+    Examples
+    --------
+    >>> import math
+    >>> air = air_mixture()
+    >>> args = (air.coeffs, air.t_mid_k, air.r_j_per_kg_k)
+    >>> s0 = nasa7_s0_mass(*args, 300.0) + air.r_j_per_kg_k * math.log(10.0)  # compress 10:1
+    >>> round(nasa7_t_from_s0(*args, s0, 500.0))                              # isentropic T2 [K]
+    574
     """
     return _nasa7_invert(coeffs, t_mid, r, s0, t_guess, 2)
 
@@ -701,16 +1138,37 @@ def _cell_p(p_pa, lnp0, dlnp, np_):
 
 @njit(cache=True)
 def burned_u_r(data, t0, dt, nt, lnp0, dlnp, np_, t_k, p_pa):
-    """Equilibrium burned gas (u [J/kg], R [J/kg/K], du/dT [J/kg/K], dR/dT [J/kg/K²]) at (T, p).
+    """Equilibrium burned gas u, R and their T-slopes at (T, p), from a :class:`BurnedSlice`.
 
-    data, t0, dt, nt, lnp0, dlnp, np_: a BurnedSlice's ``data`` (N_PROP, nt, np_) and grid
-    (T = t0 + i dt [K], ln p = lnp0 + j dlnp [ln Pa]; nt, np_ are ints) — ``BurnedSlice.args``;
-    t_k [K], p_pa [Pa].
-    Bilinear in (T, ln p); du/dT and dR/dT are the slopes of the T cell (at fixed p).
-    Outside the grid: T is extrapolated linearly from the edge cell (u stays strictly increasing,
-    so Newton inversions keep a slope), ln p is clamped to the edge. No allocation.
-    Checked: reproduces Cantera's TP equilibrium at off-grid points, and through the Newton
-    inversions Cantera's HP flame temperature and UV end states (thermo_reference.json).
+    Bilinear in (T, ln p); du/dT and dR/dT are the slopes of the T cell (at fixed p). Outside
+    the grid T is extrapolated linearly from the edge cell (u stays strictly increasing, so
+    Newton inversions keep a slope) and ln p is clamped to the edge. No allocation.
+
+    Parameters
+    ----------
+    data, t0, dt, nt, lnp0, dlnp, np_
+        ``BurnedSlice.args``: data (N_PROP, nt, np_) and grid T = t0 + i dt [K],
+        ln p = lnp0 + j dlnp [ln Pa] (nt, np_ ints).
+    t_k : float
+        Temperature [K].
+    p_pa : float
+        Pressure [Pa].
+
+    Returns
+    -------
+    tuple of float
+        (u [J/kg], R [J/(kg K)], du/dT [J/(kg K)], dR/dT [J/(kg K²)]).
+
+    Checked against Cantera's TP equilibrium at off-grid points, and through the Newton
+    inversions against Cantera's HP flame temperature and UV end states
+    (thermo_reference.json).
+
+    Examples
+    --------
+    >>> sl = BurnedGasTable.load().at_phi(1.0)
+    >>> u, r, dudt, drdt = burned_u_r(*sl.args, 2500.0, 5e6)
+    >>> round(r, 1)                   # R of the dissociating products [J/(kg K)]
+    291.5
     """
     i, wt = _cell_t(t_k, t0, dt, nt)
     j, wp = _cell_p(p_pa, lnp0, dlnp, np_)
@@ -723,13 +1181,38 @@ def burned_u_r(data, t0, dt, nt, lnp0, dlnp, np_, t_k, p_pa):
 
 @njit(cache=True)
 def burned_props(data, t0, dt, nt, lnp0, dlnp, np_, t_k, p_pa, out):
-    """Fill out[N_PROP] with every burned-gas property at (t_k [K], p_pa [Pa]); returns None.
+    """Fill ``out[N_PROP]`` with every burned-gas property at (T, p).
 
-    Same interpolation and extrapolation as burned_u_r. out[IU] u [J/kg], out[IR] R [J/kg/K],
-    out[IS] s [J/kg/K], out[ILNX_O], out[ILNX_OH], out[ILNX_H], out[ILNX_NO]: the mole fractions
-    x_O, x_OH, x_H, x_NO [-] (ln x interpolated, then exponentiated; 1e-30 floor from the table),
-    out[IX_N2], out[IX_O2]: x_N2, x_O2 [-] (clipped to [0, 1]). No allocation.
-    Checked: Cantera TP equilibrium at off-grid points and x_NO at the HP flame state.
+    Same interpolation and extrapolation as :func:`burned_u_r`. No allocation.
+
+    Parameters
+    ----------
+    data, t0, dt, nt, lnp0, dlnp, np_
+        ``BurnedSlice.args``.
+    t_k : float
+        Temperature [K].
+    p_pa : float
+        Pressure [Pa].
+    out : numpy.ndarray
+        (N_PROP,) float64, filled in place: out[IU] u [J/kg], out[IR] R [J/(kg K)], out[IS]
+        s [J/(kg K)], out[ILNX_O], out[ILNX_OH], out[ILNX_H], out[ILNX_NO] the mole fractions
+        x_O, x_OH, x_H, x_NO [-] (ln x interpolated, then exponentiated; 1e-30 floor from the
+        table), out[IX_N2], out[IX_O2] x_N2, x_O2 [-] (clipped to [0, 1]).
+
+    Returns
+    -------
+    None
+
+    Checked against Cantera's TP equilibrium at off-grid points and x_NO at the HP flame state.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sl = BurnedGasTable.load().at_phi(1.0)
+    >>> out = np.empty(N_PROP)
+    >>> burned_props(*sl.args, 2500.0, 5e6, out)
+    >>> round(float(out[ILNX_NO]) * 1e3, 2)   # equilibrium x_NO [1e-3]
+    2.94
     """
     i, wt = _cell_t(t_k, t0, dt, nt)
     j, wp = _cell_p(p_pa, lnp0, dlnp, np_)
@@ -749,11 +1232,36 @@ def burned_props(data, t0, dt, nt, lnp0, dlnp, np_, t_k, p_pa, out):
 
 @njit(cache=True)
 def burned_t_from_u(data, t0, dt, nt, lnp0, dlnp, np_, u, p_pa, t_guess):
-    """Temperature [K] of equilibrium burned gas with u(T, p) = u [J/kg] at p_pa [Pa].
+    """Temperature of equilibrium burned gas with u(T, p) = u at p.
 
-    Newton on the piecewise-linear u(T) of burned_u_r, bracketed in 100–6000 K with bisection
-    fall-back; t_guess [K]. Converges to 1e-10 relative (exact on the interpolant).
-    Checked: inverts burned_u_r (tests); used for the UV end states compared with Cantera.
+    Newton on the piecewise-linear u(T) of :func:`burned_u_r`, bracketed in 100–6000 K with
+    bisection fall-back; converges to 1e-10 relative (exact on the interpolant).
+
+    Parameters
+    ----------
+    data, t0, dt, nt, lnp0, dlnp, np_
+        ``BurnedSlice.args``.
+    u : float
+        Target specific internal energy [J/kg].
+    p_pa : float
+        Pressure [Pa].
+    t_guess : float
+        Start [K].
+
+    Returns
+    -------
+    float
+        T [K].
+
+    Checked against the forward function (it inverts burned_u_r, tests); used for the UV end
+    states compared with Cantera.
+
+    Examples
+    --------
+    >>> sl = BurnedGasTable.load().at_phi(1.0)
+    >>> u = burned_u_r(*sl.args, 2500.0, 5e6)[0]
+    >>> round(burned_t_from_u(*sl.args, u, 5e6, 2000.0), 3)
+    2500.0
     """
     lo = _T_LO_K
     hi = _T_HI_K
@@ -778,10 +1286,35 @@ def burned_t_from_u(data, t0, dt, nt, lnp0, dlnp, np_, u, p_pa, t_guess):
 
 @njit(cache=True)
 def burned_t_from_h(data, t0, dt, nt, lnp0, dlnp, np_, h, p_pa, t_guess):
-    """Temperature [K] of equilibrium burned gas with h = u + R T = h [J/kg] at p_pa [Pa].
+    """Temperature of equilibrium burned gas with h = u + R T = h at p.
 
-    Newton with slope du/dT + R + T dR/dT, guards as burned_t_from_u; t_guess [K].
-    Checked: Cantera's HP adiabatic flame temperature (thermo_reference.json, physics.md 2271 K).
+    Newton with slope du/dT + R + T dR/dT, guards as :func:`burned_t_from_u`.
+
+    Parameters
+    ----------
+    data, t0, dt, nt, lnp0, dlnp, np_
+        ``BurnedSlice.args``.
+    h : float
+        Target specific enthalpy [J/kg].
+    p_pa : float
+        Pressure [Pa].
+    t_guess : float
+        Start [K].
+
+    Returns
+    -------
+    float
+        T [K].
+
+    Checked against Cantera's HP adiabatic flame temperature (thermo_reference.json; 2271 K in
+    docs/physics.md §5.3).
+
+    Examples
+    --------
+    >>> sl = BurnedGasTable.load().at_phi(1.0)
+    >>> u, r, _, _ = burned_u_r(*sl.args, 2500.0, 5e6)
+    >>> round(burned_t_from_h(*sl.args, u + r * 2500.0, 5e6, 2000.0), 3)
+    2500.0
     """
     lo = _T_LO_K
     hi = _T_HI_K
@@ -807,12 +1340,37 @@ def burned_t_from_h(data, t0, dt, nt, lnp0, dlnp, np_, h, p_pa, t_guess):
 
 @njit(cache=True)
 def burned_t_p_from_u_v(data, t0, dt, nt, lnp0, dlnp, np_, u, v, t_guess):
-    """(T [K], p [Pa]) of equilibrium burned gas with internal energy u [J/kg] and volume v [m³/kg].
+    """(T, p) of equilibrium burned gas with internal energy u and specific volume v.
 
     Solves u(T, p) = u together with p = R(T, p) T / v: Newton in T at the current p, p updated
-    from the state equation each step (u depends only weakly on p); guards as burned_t_from_u.
-    Converges to 1e-10 relative in T and p. t_guess [K].
-    Checked: Cantera's UV equilibrium end states (thermo_reference.json).
+    from the state equation each step (u depends only weakly on p); guards as
+    :func:`burned_t_from_u`. Converges to 1e-10 relative in T and p.
+
+    Parameters
+    ----------
+    data, t0, dt, nt, lnp0, dlnp, np_
+        ``BurnedSlice.args``.
+    u : float
+        Specific internal energy [J/kg].
+    v : float
+        Specific volume [m³/kg].
+    t_guess : float
+        Start [K].
+
+    Returns
+    -------
+    tuple of float
+        (T [K], p [Pa]).
+
+    Checked against Cantera's UV equilibrium end states (thermo_reference.json).
+
+    Examples
+    --------
+    >>> sl = BurnedGasTable.load().at_phi(1.0)
+    >>> u, r, _, _ = burned_u_r(*sl.args, 2500.0, 5e6)
+    >>> t, p = burned_t_p_from_u_v(*sl.args, u, r * 2500.0 / 5e6, 2000.0)
+    >>> round(t, 3), round(p / 1e6, 6)     # [K], [MPa]
+    (2500.0, 5.0)
     """
     lo = _T_LO_K
     hi = _T_HI_K
@@ -855,6 +1413,13 @@ class BurnedSlice:
     (ln x for O, OH, H, NO), ``t0_k``, ``dt_k`` [K], ``n_t``, ``lnp0`` [ln Pa], ``dlnp``, ``n_p``,
     and ``args`` = (data, t0_k, dt_k, n_t, lnp0, dlnp, n_p), the first seven arguments of every
     ``burned_*`` kernel. The methods are Python conveniences around those kernels.
+    Checked: see :func:`burned_u_r`.
+
+    Examples
+    --------
+    >>> sl = BurnedGasTable.load().at_phi(1.0)
+    >>> sl.t_max_k, round(sl.p_min_pa), round(sl.p_max_pa / 1e5)   # [K], [Pa], [bar]
+    (3600.0, 5000, 300)
     """
 
     def __init__(self, phi, data, t0_k, dt_k, lnp0, dlnp):
@@ -937,6 +1502,12 @@ class BurnedGasTable:
     [ln Pa], ``p_pa`` [Pa], ``data`` (n_phi, N_PROP, n_t, n_p), ``metadata`` (dict).
     Grids (bundled file): φ 0.6–1.5 by 0.05, T 200–3600 K by 50 K, p 0.05–300 bar, 30 points
     uniform in ln p. ``load()`` is cached. Checked: see burned_u_r.
+
+    Examples
+    --------
+    >>> table = BurnedGasTable.load()
+    >>> float(table.phi[0]), float(table.phi[-1]), float(table.t_k[-1])
+    (0.6, 1.5, 3600.0)
     """
 
     def __init__(self, phi, t_k, lnp, data, metadata: dict):
@@ -1001,12 +1572,34 @@ def _check_state(name: str, value: float) -> None:
 
 
 def adiabatic_flame_temperature_hp_k(phi: float, x_res: float, t_u_k: float, p_pa: float) -> float:
-    """Constant-pressure adiabatic flame temperature [K] of a charge, equilibrium products.
+    """Constant-pressure adiabatic flame temperature of a charge, equilibrium products.
 
-    phi [-], x_res residual mass fraction [-], t_u_k unburned temperature [K], p_pa [Pa].
-    h_b(T_ad, p) = h_u(t_u_k) with h_u from UnburnedMixture (NASA-7) and h_b from the burned
-    table (burned_t_from_h). Checked against Cantera's equilibrate('HP') (thermo_reference.json,
-    within 10 K) and physics.md §5.3: 2271 K for stoichiometric iso-octane–air at 298.15 K, 1 atm.
+    h_b(T_ad, p) = h_u(t_u_k) with h_u from :class:`UnburnedMixture` (NASA-7) and h_b from the
+    burned table (:func:`burned_t_from_h`).
+
+    Parameters
+    ----------
+    phi : float
+        Fuel/air equivalence ratio [-] (within the table, 0.6–1.5).
+    x_res : float
+        Residual mass fraction [-].
+    t_u_k : float
+        Unburned temperature [K].
+    p_pa : float
+        Pressure [Pa].
+
+    Returns
+    -------
+    float
+        T_ad [K].
+
+    Checked against Cantera's equilibrate('HP') (thermo_reference.json, within 10 K) and
+    docs/physics.md §5.3: 2271 K for stoichiometric iso-octane–air at 298.15 K, 1 atm.
+
+    Examples
+    --------
+    >>> round(adiabatic_flame_temperature_hp_k(1.0, 0.0, 298.15, 101325.0))
+    2271
     """
     _check_state("t_u_k", t_u_k)
     _check_state("p_pa", p_pa)
@@ -1018,12 +1611,34 @@ def adiabatic_flame_temperature_hp_k(phi: float, x_res: float, t_u_k: float, p_p
 def equilibrium_uv_state(
     phi: float, x_res: float, t0_k: float, p0_pa: float
 ) -> tuple[float, float]:
-    """Constant-volume adiabatic combustion end state (T [K], p [Pa]) in chemical equilibrium.
+    """Constant-volume adiabatic combustion end state in chemical equilibrium.
 
-    phi [-], x_res residual mass fraction [-], (t0_k [K], p0_pa [Pa]) the unburned state.
-    u_b(T, p) = u_u(t0_k) at the unburned specific volume v = R_u t0_k / p0_pa
-    (burned_t_p_from_u_v).
+    u_b(T, p) = u_u(t0_k) at the unburned specific volume v = R t0_k / p0_pa
+    (:func:`burned_t_p_from_u_v`).
+
+    Parameters
+    ----------
+    phi : float
+        Fuel/air equivalence ratio [-].
+    x_res : float
+        Residual mass fraction [-].
+    t0_k : float
+        Unburned temperature [K].
+    p0_pa : float
+        Unburned pressure [Pa].
+
+    Returns
+    -------
+    tuple of float
+        (T [K], p [Pa]).
+
     Checked against Cantera's equilibrate('UV') (thermo_reference.json: within 10 K and 0.5 %).
+
+    Examples
+    --------
+    >>> t, p = equilibrium_uv_state(1.0, 0.0, 600.0, 1e6)
+    >>> 2700.0 < t < 3000.0 and 4e6 < p < 6e6
+    True
     """
     _check_state("t0_k", t0_k)
     _check_state("p0_pa", p0_pa)
