@@ -12,7 +12,11 @@ exports each to ``src/enginecal/sensors/data/<store>_runs.parquet`` and builds t
 ``fit_temperature_exponent``) and the burn-duration sensor (``burn_sensor.json``) there by the
 structure search of Fig. 3-6 with its default criterion. About an hour on 2 cores.
 
-    python scripts/build_sensor_data.py [--workers 2] [--skip-campaigns]
+``--upgrade-files`` only rewrites the bundled sensor files in the current file format (no
+campaign, no training): each is read (any version), saved again and checked to predict
+bit-identically on the bundled runs.
+
+    python scripts/build_sensor_data.py [--workers 2] [--skip-campaigns] [--upgrade-files]
 """
 
 from __future__ import annotations
@@ -26,6 +30,45 @@ DATA = ROOT / "src/enginecal/sensors/data"
 WORK = ROOT / "work/sensor_campaign"
 CAMPAIGNS = (("maf_reference", 1000, 1, "maf_reference"), ("maf", 400, 2, "maf"),
              ("maf_reference", 800, 4, "maf_reference2"), ("burn", 400, 3, "burn"))
+
+
+BURN_SETTINGS = {"seed": 0, "max_hidden": 16}
+"""Structure search of the bundled burn sensor (capped at 16 neurons: see main)."""
+MAF_SETTINGS = {"seed": 0}
+
+
+def upgrade_files() -> None:
+    """Rewrite the bundled sensors in the current format; refuse unless every prediction and
+    domain flag on the bundled runs stays bit-identical."""
+    import numpy as np
+
+    from enginecal.sensors.burn import BURN_INPUTS, BurnDurationSensor
+    from enginecal.sensors.maf import SENSOR_INPUTS, MafSensor
+    from enginecal.sensors.runs import read_runs
+
+    runs, _ = read_runs(sorted(DATA.glob("*_runs.parquet")))
+    rng = np.random.default_rng(0)
+    n = len(runs["rpm"])
+    maf_q = {k: runs[k] for k in SENSOR_INPUTS if k in runs}
+    maf_q["p_amb_kpa"] = np.where(rng.uniform(size=n) < 0.5, 101.325,
+                                  rng.uniform(70.0, 130.0, n))
+    maf_q["t_amb_k"] = rng.uniform(270.0, 325.0, n)
+    burn_q = {k: runs[k] for k in BURN_INPUTS}
+    for cls, name, q, settings in ((MafSensor, "maf_sensor.json", maf_q, MAF_SETTINGS),
+                                   (BurnDurationSensor, "burn_sensor.json", burn_q,
+                                    BURN_SETTINGS)):
+        path = DATA / name
+        old = cls.load(path).set_params(**settings)  # version 1 did not store the settings
+        before = (old.predict(q), old.in_domain(q))
+        tmp = path.with_name(f".{name}.upgrade")
+        old.save(tmp)
+        new = cls.load(tmp)
+        after = (new.predict(q), new.in_domain(q))
+        if not all(np.array_equal(a, b) for a, b in zip(before, after, strict=True)):
+            tmp.unlink()
+            raise SystemExit(f"{name}: predictions changed on upgrade; file left as it was")
+        tmp.replace(path)
+        print(f"{name}: version {cls._version}, {n} runs predict bit-identically")
 
 
 def main() -> None:
@@ -43,7 +86,12 @@ def main() -> None:
     ap.add_argument("--skip-campaigns", action="store_true",
                     help="only export the existing stores and rebuild the sensors")
     ap.add_argument("--sensors", default="maf,burn", help="which sensors to rebuild")
+    ap.add_argument("--upgrade-files", action="store_true",
+                    help="only rewrite the bundled sensor files in the current format")
     args = ap.parse_args()
+    if args.upgrade_files:
+        upgrade_files()
+        return
     spec = load_engine()
     WORK.mkdir(parents=True, exist_ok=True)
     DATA.mkdir(parents=True, exist_ok=True)
@@ -60,7 +108,8 @@ def main() -> None:
     if "maf" in todo:
         runs, counts = read_runs([exports["maf_reference"], exports["maf_reference2"],
                                   exports["maf"]])
-        maf = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3, seed=0)
+        maf = build_maf_sensor(runs, displacement_m3=spec.geometry.displacement_m3,
+                               **MAF_SETTINGS)
         maf.report["runs"] = counts
         maf.calibrate_temperature(spec)
         maf.save(DATA / "maf_sensor.json")
@@ -71,7 +120,7 @@ def main() -> None:
         # The burn duration does not meet the ±5 % criterion at any size on this data (see
         # the report); the search is capped at 16 neurons per layer so that a rebuild stays
         # under ~10 minutes.
-        burn = build_burn_sensor(runs, seed=0, max_hidden=16, progress=lambda r: print(
+        burn = build_burn_sensor(runs, **BURN_SETTINGS, progress=lambda r: print(
             r["structure"], r["restart"], f"{r['test_within']:.3f}", r["reason"], flush=True))
         burn.report["runs"] = counts
         burn.save(DATA / "burn_sensor.json")

@@ -105,3 +105,27 @@ def test_figures_are_written(sensor, tmp_path):
     for fig in ("3-10", "3-11", "3-12", "3-13", "3-14", "3-15", "3-16"):
         assert any(f"fig{fig}_" in n for n in names), fig
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_version_1_sensor_files_still_load(sensor, tmp_path):
+    """Sensor files of earlier enginecal (version 1: flat layout, networks of version 1)."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "surrogate"))
+    from test_surrogate import _as_version_1
+
+    d = json.loads(sensor.save(tmp_path / "v2.json").read_text())
+    st, pa = d["state"], d["params"]
+    v1 = {"format": d["format"], "version": 1, "p_ref_kpa": pa["p_ref_kpa"],
+          "displacement_m3": pa["displacement_m3"], "t_ref_k": pa["t_ref_k"],
+          "temperature_exponent": pa["temperature_exponent"],
+          "reference": _as_version_1(st["reference"]),
+          "compensation": _as_version_1(st["compensation"]), "report": st["report"]}
+    (tmp_path / "v1.json").write_text(json.dumps(v1))
+    s1 = MafSensor.load(tmp_path / "v1.json")
+    q = point(np.linspace(900, 5500, 30), 115.0, 111.0, np.linspace(30, 90, 30), "blocked",
+              np.linspace(75, 125, 30), 305.0)
+    np.testing.assert_array_equal(s1.predict(q), sensor.predict(q))
+    np.testing.assert_array_equal(s1.in_domain(q), sensor.in_domain(q))

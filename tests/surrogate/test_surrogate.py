@@ -259,3 +259,27 @@ def test_bad_training_data():
     with pytest.raises(ValueError) as e:
         MLPSurrogate((2, 2), gamma=1.5).fit(t, "y", inputs=["a", "b"])
     assert one_line(e).startswith("gamma: 1.5: must be within (0, 1]")
+
+
+def _as_version_1(d: dict) -> dict:
+    """A saved model in the layout of version 1 (earlier enginecal): one flat object."""
+    s = d["state"]
+    return {"format": d["format"], "version": 1, "enginecal_version": "0.1.0",
+            "structure": s["structure"], "hidden": d["params"]["hidden"],
+            "inputs": s["inputs"], "output": s["output"], "categories": s["categories"],
+            "x_lo": s["x_lo"], "x_hi": s["x_hi"], "y_lo": s["y_lo"], "y_hi": s["y_hi"],
+            "weights": s["weights"], "train_rmse": s["train_rmse"],
+            "params": {k: v for k, v in d["params"].items() if k not in ("inputs", "output")},
+            "domain": s["domain"], "extra": s["extra"]}
+
+
+def test_version_1_files_still_load(fitted, data, tmp_path):
+    p = tmp_path / "v1.json"
+    p.write_text(json.dumps(_as_version_1(json.loads(save_model(fitted, tmp_path / "m.json")
+                                                     .read_text()))))
+    m1 = load_model(p)
+    X = data[0]
+    np.testing.assert_array_equal(m1.predict(X), fitted.predict(X))
+    np.testing.assert_array_equal(m1.in_domain(X[:50]), fitted.in_domain(X[:50]))
+    assert m1.get_params() == fitted.get_params()
+    assert json.loads(m1.save(tmp_path / "v2.json").read_text())["version"] == 2

@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 
 from enginecal.cli._common import check_out, check_seed, emit_json, finite, kv_table
-from enginecal.errors import bad
+from enginecal.errors import bad, show_value
 
 __all__ = ["app", "maf_summary", "print_maf_summary", "sensor_app"]
 
@@ -181,7 +181,7 @@ def maf_predict(
         if v <= 0.0:
             raise bad(name, f"{v:g}", "must be > 0")
     if cmv not in ("unblocked", "blocked"):
-        raise ValueError(f"cmv: {cmv!r}: allowed 'unblocked' or 'blocked'")
+        raise bad("cmv", show_value(cmv), "allowed 'unblocked' or 'blocked'")
     if sensor_path is None:
         local = Path("work/maf_sensor.json")
         sensor_path = local if local.is_file() else BUNDLED_SENSOR

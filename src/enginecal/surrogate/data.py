@@ -13,6 +13,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from enginecal.errors import one_line, show_value
 from enginecal.io import columns_of, read_table
 
 __all__ = ["KNOWN_CATEGORIES", "as_matrix", "check_training_data", "columns_of", "read_table",
@@ -48,7 +49,8 @@ def _encode(name: str, col: np.ndarray, levels: Sequence[str] | None, allow_new:
     text = [str(v) for v in col]
     if levels is None:
         if not allow_new:
-            raise ValueError(f"{name}: {text[0]!r}: a numeric input is expected")
+            raise ValueError(f"{one_line(name, 80)}: {show_value(text[0])}: a numeric input is "
+                             "expected")
         known = KNOWN_CATEGORIES.get(name)
         seen = sorted(set(text))
         levels = list(known) if known and set(seen) <= set(known) else seen
@@ -56,7 +58,8 @@ def _encode(name: str, col: np.ndarray, levels: Sequence[str] | None, allow_new:
     codes = np.empty(len(text))
     for i, t in enumerate(text):
         if t not in index:
-            raise ValueError(f"{name}: row {i} = {t!r}: allowed {list(levels)}")
+            raise ValueError(f"{one_line(name, 80)}: row {i} = {show_value(t)}: allowed "
+                             f"{list(levels)}")
         codes[i] = index[t]
     return codes, list(levels)
 
@@ -80,8 +83,8 @@ def check_training_data(X, y=None, *, inputs: Sequence[str] | None = None,
             raise ValueError("output: none given: name the output column")
         missing = [c for c in need if c not in cols]
         if missing:
-            raise ValueError(f"columns: {missing[0]!r} missing: the table has "
-                             f"{', '.join(sorted(cols))}")
+            raise ValueError(f"columns: {show_value(missing[0])} missing: the table has "
+                             f"{one_line(', '.join(sorted(cols)), 300)}")
         names = list(inputs)
         mats = []
         for n in names:
@@ -154,8 +157,8 @@ def as_matrix(X, names: Sequence[str], categories: Mapping[str, Sequence[str]],
         cols = as_columns(X, field="X")
         missing = [n for n in names if n not in cols]
         if missing:
-            raise ValueError(f"columns: {missing[0]!r} missing: the model needs "
-                             f"{', '.join(names)}")
+            raise ValueError(f"columns: {show_value(missing[0])} missing: the model needs "
+                             f"{one_line(', '.join(names), 300)}")
         mats = []
         for n in names:
             col = np.asarray(cols[n])
