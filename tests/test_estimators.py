@@ -101,6 +101,19 @@ def _truncate_weights(d: Any) -> int:
     return hits
 
 
+def _set_first_weight(d: Any, value: float) -> bool:
+    if isinstance(d, dict):
+        for k, v in d.items():
+            if k == "weights" and isinstance(v, list) and v:
+                v[0] = value
+                return True
+            if _set_first_weight(v, value):
+                return True
+    elif isinstance(d, list):
+        return any(_set_first_weight(v, value) for v in d)
+    return False
+
+
 @dataclass(frozen=True)
 class Case:
     """One estimator under test: a factory of the unfitted estimator and of its table.
@@ -110,7 +123,9 @@ class Case:
     the training table inside the domain (sensors keep held-out rows out of the networks'
     training, and the domain's distance test may reject a few of those).
     ``corrupt_shape(saved_dict) -> int``: edits a saved file so that its array shapes disagree
-    (returns how many arrays it changed).
+    (returns how many arrays it changed). ``poison_file(saved_dict) -> bool`` puts a NaN into
+    a learned number of a saved file, ``poison(fitted) -> bool`` into a fitted estimator (both
+    default to the first network weight; return False when the estimator has none).
     """
 
     name: str
@@ -118,7 +133,9 @@ class Case:
     table: Callable[[], dict]
     min_in_domain: float = 1.0
     corrupt_shape: Callable[[dict], int] = _truncate_weights
-    skip_inputs: tuple[str, ...] = field(default_factory=tuple)
+    poison_file: Callable[[dict], bool] = field(
+        default=lambda d: _set_first_weight(d, float("nan")))
+    poison: Callable[[Estimator], bool] = field(default=lambda est: _poison_weights(est))
 
 
 CASES = [
@@ -354,39 +371,32 @@ def test_corrupt_truncated_and_inconsistent_files(fitted, tmp_path):
         elif mutate == "version":
             dd["version"] = 99
         elif mutate == "nan_weight":
-            assert _set_first_weight(dd, float("nan"))
+            assert _get_case(cls).poison_file(dd)
         p = tmp_path / f"{mutate}.json"
         p.write_text(json.dumps(dd))
         msg = _one_line_error(lambda p=p: cls.load(p))
         assert str(p) in msg or "format" in msg or "version" in msg, msg
 
 
-def _set_first_weight(d: Any, value: float) -> bool:
-    if isinstance(d, dict):
-        for k, v in d.items():
-            if k == "weights" and isinstance(v, list) and v:
-                v[0] = value
-                return True
-            if _set_first_weight(v, value):
-                return True
-    elif isinstance(d, list):
-        return any(_set_first_weight(v, value) for v in d)
-    return False
-
-
 def _get_case(cls) -> Case:
     return next(c for c in CASES if type(c.make()) is cls)
 
 
-def test_nan_weights_are_never_saved(fitted, tmp_path):
-    est, _ = fitted
-    back = type(est).from_dict(est.to_dict())
-    nets = [v for v in vars(back).values() if hasattr(v, "weights_")]
-    if hasattr(back, "weights_"):
-        nets.append(back)
-    assert nets
+def _poison_weights(est: Estimator) -> bool:
+    nets = [v for v in vars(est).values() if hasattr(v, "weights_")]
+    if hasattr(est, "weights_"):
+        nets.append(est)
+    if not nets:
+        return False
     nets[0].weights_ = nets[0].weights_.copy()
     nets[0].weights_[0] = np.nan
+    return True
+
+
+def test_non_finite_learned_numbers_are_never_saved(fitted, case, tmp_path):
+    est, _ = fitted
+    back = type(est).from_dict(est.to_dict())
+    assert case.poison(back)
     out = tmp_path / "nan.json"
     _one_line_error(lambda: back.save(out))
     assert not out.exists() and not list(tmp_path.glob(".*tmp*"))
