@@ -299,6 +299,13 @@ class CovEstimator(Estimator):
     def _in_domain(self, cols: dict[str, np.ndarray]) -> np.ndarray:
         n = len(next(iter(cols.values()))) if cols else 0
         ok = np.zeros(n, dtype=bool)
+        if "cmv" in cols:  # an unknown CMV position is outside the domain, not an error
+            known = np.array([str(c).strip().lower() in CMV_POSITIONS
+                              for c in np.asarray(cols["cmv"], dtype=object)])
+            if not known.all():
+                sub = {k: np.asarray(v)[known] for k, v in cols.items()}
+                ok[known] = self._in_domain(sub) if known.any() else []
+                return ok
         for c, m, sub in self._rows_by_cmv(cols):
             eq = self.equations_[c]
             x = self._values(c, sub, check_finite=False)
@@ -371,9 +378,9 @@ class CovEstimator(Estimator):
     def _to_state(self) -> dict[str, Any]:
         from enginecal.io import json_safe
 
-        return {"form": "cov_imep_pct = exp(intercept + sum(coefficients[x] * x))",
-                "source": "dissertation ch. 4, eqs. (4-16), (4-21), (4-22)",
-                "equations": json_safe(self.equations_)}
+        return {"equations": json_safe(self.equations_),
+                "form": "cov_imep_pct = exp(intercept + sum(coefficients[x] * x))",
+                "source": "dissertation ch. 4, eqs. (4-16), (4-21), (4-22)"}
 
     @classmethod
     def _from_state(cls, state: dict[str, Any], params: dict[str, Any],
