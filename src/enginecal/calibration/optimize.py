@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
+from threadpoolctl import threadpool_limits
 
 from enginecal.calibration.problem import Bounds, CalibrationModels
 from enginecal.errors import bad
@@ -119,6 +120,15 @@ def optimise_cell(models: CalibrationModels, rpm: float, bmep_kpa: float, cmv: s
     n_starts : int
         SQP starts (the best distinct in-domain candidates).
     """
+    # one BLAS thread: SLSQP's small dense algebra next to busy cores is ~10x slower threaded
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _optimise_cell(models, rpm, bmep_kpa, cmv, bounds, mode=mode, w_ratio=w_ratio,
+                              cov_limit_pct=cov_limit_pct, n_candidates=n_candidates,
+                              n_starts=n_starts, seed=seed, maxiter=maxiter, ftol=ftol)
+
+
+def _optimise_cell(models, rpm, bmep_kpa, cmv, bounds, *, mode, w_ratio, cov_limit_pct,
+                   n_candidates, n_starts, seed, maxiter, ftol) -> CellResult:
     t0 = time.perf_counter()
     _check_mode(mode, w_ratio, cov_limit_pct)
     bounds = bounds or Bounds()

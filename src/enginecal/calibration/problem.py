@@ -195,27 +195,63 @@ class ModelAdapter:
         """The training range of input ``name`` when the model exposes it."""
         return self._ranges.get(name)
 
-    def _table(self, cols: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def _table(self, cols: Mapping[str, np.ndarray]) -> Any:
+        """The model's input: an (N, i) matrix with category codes when the model lists its
+        categorical levels in ``categories_`` (fast path), else a dict of columns."""
         missing = [n for n in self.names if n not in cols]
         if missing:
             raise bad(self.role, f"input {missing[0]!r}",
                       "the calibration provides rpm, bmep_kpa, icl_atdc, ecl_btdc, "
                       "spark_btdc, cmv")
-        return {n: cols[n] for n in self.names}
+        cats = getattr(self.model, "categories_", None)
+        if not isinstance(cats, Mapping):
+            return {n: cols[n] for n in self.names}
+        n_rows = len(next(iter(cols.values())))
+        M = np.empty((n_rows, len(self.names)))
+        for j, name in enumerate(self.names):
+            c = cols[name]
+            if name in cats:
+                levels = [str(v) for v in cats[name]]
+                text = np.asarray(c).astype(str)
+                codes = np.full(n_rows, np.nan)
+                for k, lv in enumerate(levels):
+                    codes[text == lv] = k
+                if np.isnan(codes).any():
+                    raise bad(name, repr(str(text[np.isnan(codes)][0])),
+                              f"the {self.role} model knows " + ", ".join(levels))
+                M[:, j] = codes
+            else:
+                M[:, j] = np.asarray(c, dtype=float)
+        return M
 
     def value(self, cols: Mapping[str, np.ndarray]) -> np.ndarray:
         """Model output per row."""
         return np.asarray(self.model.predict(self._table(cols)), dtype=float).reshape(-1)
 
-    def gradient_x(self, cols: Mapping[str, np.ndarray]) -> np.ndarray:
-        """d(output)/d(icl, ecl, spark), shape (N, 3) (zero for a variable not an input)."""
-        g = np.asarray(self._grad(self._table(cols)), dtype=float)
-        g = g.reshape(len(next(iter(cols.values()))), len(self.names))
+    def _scatter(self, g: np.ndarray) -> np.ndarray:
         out = np.zeros((g.shape[0], len(DECISION)))
         for k, j in enumerate(self._cols):
             if j is not None:
                 out[:, k] = g[:, j]
         return out
+
+    def gradient_x(self, cols: Mapping[str, np.ndarray]) -> np.ndarray:
+        """d(output)/d(icl, ecl, spark), shape (N, 3) (zero for a variable not an input)."""
+        g = np.asarray(self._grad(self._table(cols)), dtype=float)
+        return self._scatter(g.reshape(len(next(iter(cols.values()))), len(self.names)))
+
+    def value_and_gradient_x(self, cols: Mapping[str, np.ndarray]
+                             ) -> tuple[np.ndarray, np.ndarray]:
+        """Output and d(output)/d(icl, ecl, spark); one point goes through the model's
+        compiled ``value_and_gradient`` when it has one (a few µs instead of ~100)."""
+        t = self._table(cols)
+        vg = getattr(self.model, "value_and_gradient", None)
+        if vg is not None and isinstance(t, np.ndarray) and t.shape[0] == 1:
+            v, g = vg(t[0])
+            return np.array([float(v)]), self._scatter(np.asarray(g, float).reshape(1, -1))
+        v = np.asarray(self.model.predict(t), dtype=float).reshape(-1)
+        g = np.asarray(self._grad(t), dtype=float).reshape(v.size, len(self.names))
+        return v, self._scatter(g)
 
     def in_domain(self, cols: Mapping[str, np.ndarray]) -> np.ndarray:
         """Inside the model's validity domain, per row."""
@@ -302,15 +338,18 @@ class _EstimatorCov:
 
 
 def as_cov_model(obj: Any) -> ExpLinearCov | _EstimatorCov:
-    """A COV law from: an :class:`ExpLinearCov`, an object with ``equations`` (the chapter-4
-    ``CovEstimator``), an estimator with ``input_names_`` / ``predict_gradient``, or an
-    equations mapping."""
+    """A COV law from: an :class:`ExpLinearCov`, an object with ``equations_`` or
+    ``equations`` (the chapter-4 ``CovEstimator``; its overlap is computed from the cams with
+    :attr:`CalibrationModels.cam_reference`), an estimator with ``input_names_`` /
+    ``predict_gradient``, or an equations mapping."""
     if isinstance(obj, ExpLinearCov | _EstimatorCov):
         return obj
+    for attr in ("equations_", "equations"):  # the exp-linear law directly: fastest, exact
+        eqs = getattr(obj, attr, None)
+        if isinstance(eqs, Mapping):
+            return ExpLinearCov(eqs)
     if hasattr(obj, "input_names_") and hasattr(obj, "predict_gradient"):
         return _EstimatorCov(obj)
-    if hasattr(obj, "equations"):
-        return ExpLinearCov(obj.equations)
     if isinstance(obj, Mapping):
         return ExpLinearCov(obj)
     raise bad("cov", type(obj).__name__, "a COV estimator (equations or input_names_ with "
@@ -424,9 +463,14 @@ class CalibrationModels:
         cols = self.columns(rpm, bmep_kpa, X, cmv)
         n = cols["rpm"].shape[0]
         self.n_evaluations += n
-        fuel = self._fuel.value(cols)
-        map_kpa = self._map.value(cols)
-        burn = self._burn.value(cols)
+        if gradient:
+            fuel, g_fuel = self._fuel.value_and_gradient_x(cols)
+            map_kpa, g_map = self._map.value_and_gradient_x(cols)
+            burn, g_burn = self._burn.value_and_gradient_x(cols)
+        else:
+            fuel = self._fuel.value(cols)
+            map_kpa = self._map.value(cols)
+            burn = self._burn.value(cols)
         overlap = self.overlap_deg(cols["icl_atdc"], cols["ecl_btdc"])
         cov_cols = {**cols, "map_kpa": map_kpa, "burn_10_90_deg": burn, "overlap_deg": overlap}
         cov, dcov_dv = self._cov.value_and_gradient(cov_cols)
@@ -439,9 +483,6 @@ class CalibrationModels:
             ok = np.ones(n, dtype=bool)
         ev = Evaluation(fuel, bsfc, map_kpa, burn, cov, overlap, ok)
         if gradient:
-            g_fuel = self._fuel.gradient_x(cols)
-            g_map = self._map.gradient_x(cols)
-            g_burn = self._burn.gradient_x(cols)
             ev.d_bsfc = 1000.0 * g_fuel / power[:, None]
             ev.d_map = g_map
             d = np.zeros((n, 3))

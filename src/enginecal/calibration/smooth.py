@@ -33,6 +33,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
+from threadpoolctl import threadpool_limits
 
 from enginecal.calibration.problem import Bounds, CalibrationModels
 from enginecal.errors import bad
@@ -224,9 +225,11 @@ def smooth_maps(models: CalibrationModels, rpm: np.ndarray, bmep_kpa: np.ndarray
     z = ((X0 - lo) / span).clip(0.0, 1.0).ravel()
     if (edges.a.size and viol0 > 0) or mode == "constrained":
         for mu in mu_stages:
-            res = minimize(objective, z, args=(mu,), jac=True, method="L-BFGS-B",
-                           bounds=[(0.0, 1.0)] * z.size,
-                           options={"maxiter": maxiter, "ftol": 1e-14, "gtol": 1e-10})
+            # one BLAS thread: threaded BLAS on these small vectors was measured ~10x slower
+            with threadpool_limits(limits=1, user_api="blas"):
+                res = minimize(objective, z, args=(mu,), jac=True, method="L-BFGS-B",
+                               bounds=[(0.0, 1.0)] * z.size,
+                               options={"maxiter": maxiter, "ftol": 1e-14, "gtol": 1e-10})
             z = res.x
             iters += int(res.nit)
             Xs = lo + z.reshape(n, 3) * span

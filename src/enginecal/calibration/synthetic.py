@@ -170,7 +170,8 @@ def training_table(n: int = 2000, seed: int = 0) -> dict[str, np.ndarray]:
     fraction of the stand-in full load; blocked CMV only at ≤ 3000 rpm and ≤ 400 kPa)."""
     from scipy.stats import qmc
 
-    u = qmc.Sobol(d=6, scramble=True, seed=seed).random(n)
+    m = max(int(np.ceil(np.log2(max(n, 2)))), 1)
+    u = qmc.Sobol(d=6, scramble=True, seed=seed).random_base2(m)[:n]
     lo = np.array([RANGES[k][0] for k in ("rpm", "icl_atdc", "ecl_btdc", "spark_btdc")])
     hi = np.array([RANGES[k][1] for k in ("rpm", "icl_atdc", "ecl_btdc", "spark_btdc")])
     rpm, icl, ecl, spark = (lo + u[:, [0, 2, 3, 4]] * (hi - lo)).T

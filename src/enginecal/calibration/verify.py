@@ -1,0 +1,98 @@
+"""Check the maps on the high-fidelity engine (dissertation §5.3's verification, issue item 8).
+
+At selected cells of a maps table the full engine simulation is run at the calibrated set
+point in target-BMEP mode (the throttle is solved for the cell's BMEP) and the surrogate's
+bsfc and MAP are compared with the engine's: ``error = model / engine − 1`` [%]. The
+achieved BMEP is reported too (a target-BMEP solve that misses its target is visible).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from enginecal.errors import bad
+
+__all__ = ["select_cells", "verify_maps"]
+
+
+def select_cells(table: dict[str, np.ndarray], objective: str, n: int) -> np.ndarray:
+    """Indices of ``n`` calibrated cells of ``objective`` spread over the map (every k-th in
+    speed-then-load order)."""
+    ok = np.flatnonzero((np.asarray(table["objective"]).astype(str) == objective)
+                        & np.asarray(table["in_domain"], bool))
+    if ok.size == 0:
+        return ok
+    order = ok[np.lexsort((np.asarray(table["bmep_kpa"])[ok], np.asarray(table["rpm"])[ok]))]
+    if n >= order.size:
+        return order
+    pick = np.unique(np.round(np.linspace(0, order.size - 1, n)).astype(int))
+    return order[pick]
+
+
+def verify_maps(maps: Any, spec: Any = None, *, cells: int = 20, objective: str | None = None,
+                engine: Any = None,
+                progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run the engine at ``cells`` set points of ``maps`` (path or table) and compare.
+
+    Returns ``{"objective", "cells": [per-cell dicts], "bsfc_error_pct_mean_abs",
+    "bsfc_error_pct_max_abs", "bmep_error_kpa_max_abs", "failed"}``.
+    """
+    from enginecal.calibration.export import _pick_objective
+    from enginecal.calibration.maps import read_maps
+    from enginecal.engines.spec import load_engine
+    from enginecal.sim.engine import Engine, run_operating_point
+    from enginecal.sim.operating_point import OperatingPoint
+
+    if not (isinstance(cells, int) and not isinstance(cells, bool) and cells >= 1):
+        raise bad("--cells", repr(cells), "an integer ≥ 1")
+    table = read_maps(maps) if not isinstance(maps, dict) else maps
+    obj = _pick_objective(table, objective)
+    spec = spec if spec is not None else load_engine()
+    eng = engine or Engine(spec)
+    idx = select_cells(table, obj, cells)
+    rows, warm = [], None
+    t0 = time.perf_counter()
+    for k, i in enumerate(idx):
+        r = {n: float(table[n][i]) for n in ("rpm", "bmep_kpa", "icl_atdc", "ecl_btdc",
+                                             "spark_btdc", "bsfc_g_per_kwh", "map_kpa")}
+        r["cmv"] = str(table["cmv"][i])
+        row: dict[str, Any] = {"rpm": r["rpm"], "bmep_kpa": r["bmep_kpa"], "cmv": r["cmv"],
+                               "icl_atdc": r["icl_atdc"], "ecl_btdc": r["ecl_btdc"],
+                               "spark_btdc": r["spark_btdc"],
+                               "bsfc_model_g_per_kwh": r["bsfc_g_per_kwh"],
+                               "map_model_kpa": r["map_kpa"]}
+        t1 = time.perf_counter()
+        try:
+            op = OperatingPoint(rpm=r["rpm"], bmep_kpa=r["bmep_kpa"], icl_atdc=r["icl_atdc"],
+                                ecl_btdc=r["ecl_btdc"], spark_btdc=r["spark_btdc"],
+                                cmv=r["cmv"])
+            sol = run_operating_point(eng, op, warm)
+            warm = sol.warm_start
+            out = sol.outputs
+            be = float(out["bsfc_g_per_kwh"])
+            row.update({"ok": True, "bsfc_engine_g_per_kwh": be,
+                        "bsfc_error_pct": 100.0 * (r["bsfc_g_per_kwh"] / be - 1.0),
+                        "bmep_achieved_kpa": float(out["bmep_kpa"]),
+                        "bmep_error_kpa": float(out["bmep_kpa"]) - r["bmep_kpa"],
+                        "map_engine_kpa": float(out["map_kpa"]),
+                        "map_error_pct": 100.0 * (r["map_kpa"] / float(out["map_kpa"]) - 1.0)})
+        except (ValueError, RuntimeError, ArithmeticError) as exc:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            row.update({"ok": False, "error": msg})
+        row["seconds"] = time.perf_counter() - t1
+        rows.append(row)
+        if progress is not None:
+            progress(k + 1, len(idx))
+    good = [r for r in rows if r.get("ok")]
+    err = np.array([abs(r["bsfc_error_pct"]) for r in good])
+    berr = np.array([abs(r["bmep_error_kpa"]) for r in good])
+    return {"objective": obj, "cells": rows, "n_cells": len(rows), "failed": len(rows) -
+            len(good),
+            "bsfc_error_pct_mean_abs": float(err.mean()) if err.size else None,
+            "bsfc_error_pct_max_abs": float(err.max()) if err.size else None,
+            "bmep_error_kpa_max_abs": float(berr.max()) if berr.size else None,
+            "seconds": time.perf_counter() - t0}
