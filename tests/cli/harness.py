@@ -65,22 +65,31 @@ def run_cli(args: Sequence[str], cwd: Path | str | None = None) -> CliResult:
 
 
 def assert_user_error(
-    args: Sequence[str], match: str | None = None, cwd: Path | str | None = None
+    args: Sequence[str], match: str | None = None, cwd: Path | str | None = None, *,
+    lines: int | None = 1,
 ) -> CliResult:
     """Assert that ``enginecal <args>`` refuses its input the way a user should see it.
 
-    Exit code 2, stderr exactly one line that starts with ``error: `` (and contains the regular
-    expression ``match`` when given), no ``Traceback`` in either stream.
+    Exit code 2, stderr exactly ``lines`` lines (``None``: one or more, e.g. an engine file
+    with several problems, one line each), every one starting with ``error: ``, the first
+    containing the regular expression ``match`` when given, no ``Traceback`` in either
+    stream, and no line longer than 1000 characters.
     """
     res = run_cli(args, cwd=cwd)
-    shown = f"args={list(args)}\nexit={res.exit_code}\nstdout={res.stdout!r}\nstderr={res.stderr!r}"
+    shown = (f"args={[str(a)[:200] for a in args]}\nexit={res.exit_code}\n"
+             f"stdout={res.stdout[:2000]!r}\nstderr={res.stderr[:2000]!r}")
     assert "Traceback" not in res.stdout + res.stderr, shown
     assert res.exit_code == 2, shown
-    lines = res.stderr.splitlines()
-    assert len(lines) == 1, shown
-    assert lines[0].startswith("error: "), shown
+    err = res.stderr.splitlines()
+    if lines is None:
+        assert len(err) >= 1, shown
+    else:
+        assert len(err) == lines, shown
+    for line in err:
+        assert line.startswith("error: "), shown
+        assert len(line) <= 1000, shown
     if match is not None:
-        assert re.search(match, lines[0]), f"{match!r} not in the error line\n{shown}"
+        assert re.search(match, err[0]), f"{match!r} not in the error line\n{shown}"
     return res
 
 

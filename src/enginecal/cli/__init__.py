@@ -1,4 +1,4 @@
-"""The ``enginecal`` command line (console script ``enginecal = enginecal.cli:main``).
+r"""The ``enginecal`` command line (console script ``enginecal = enginecal.cli:main``).
 
 Structure, for adding commands:
 
@@ -15,12 +15,24 @@ Structure, for adding commands:
   (:class:`~enginecal.errors.EnginecalError`, :class:`~enginecal.engines.spec.EngineSpecError`,
   pydantic ``ValidationError`` or a plain ``ValueError`` whose message is
   ``<field>: <value>: <what is allowed>``). :func:`main` prints each message line as
-  ``error: <line>`` on stderr and exits with code 2, without a traceback.
-  Set ``ENGINECAL_TRACEBACK=1`` to see the traceback instead (for debugging).
+  ``error: <line>`` on stderr and exits with code 2, without a traceback; so it does for
+  ``OSError`` (a missing, unwritable or full path), ``sqlite3.Error`` and an aborted prompt,
+  and after Ctrl-C it prints ``error: interrupted`` and exits 130. A ``KeyError`` /
+  ``TypeError`` from a file that parses but is malformed is a user error only when raised
+  inside :func:`enginecal.cli._common.malformed_file`; anywhere else it is a bug and keeps
+  its traceback. Set ``ENGINECAL_TRACEBACK=1`` to see the traceback of user errors too.
+* Check before work: validate options and paths (:func:`~enginecal.cli._common.check_out`)
+  before reading big inputs, building an engine or simulating; write outputs atomically
+  (:func:`enginecal.io.atomic_write`).
 * Usage errors (unknown option, missing argument, a value of the wrong type) are reported by
   :func:`main` as one line too, e.g. ``error: --rmp: no such option (did you mean --rpm?)``.
-* Help texts are printed as written (no console markup), so units in brackets stay visible;
-  every command's help ends with an example.
+* Help texts are printed as written (no console markup), so units in brackets stay visible.
+  Every command's help gives its units and ends with an example paragraph, preceded by a line
+  holding only ``\b`` so that its lines are kept as written::
+
+      \b
+      Examples:
+        enginecal simulate --rpm 3000 --throttle-dia-cm 2.0 --spark-btdc 30
 """
 
 from __future__ import annotations
@@ -57,7 +69,7 @@ INTERRUPTED_EXIT_CODE = 130
 """Exit code after Ctrl-C (128 + SIGINT, the shell convention)."""
 
 MAX_ERROR_CHARS = 1000
-"""An error line longer than this is cut (a huge value never floods the terminal)."""
+"""An ``error:`` line longer than this is cut (a huge value never floods the terminal)."""
 
 app = typer.Typer(
     name="enginecal",
@@ -103,7 +115,8 @@ def user_error_lines(exc: ValueError) -> list[str]:
         lines = [str(line) for line in exc.lines]
     else:
         lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-    lines = [one_line(line, MAX_ERROR_CHARS) for line in lines if str(line).strip()]
+    limit = MAX_ERROR_CHARS - len("error: ")
+    lines = [one_line(line, limit) for line in lines if str(line).strip()]
     return lines or [type(exc).__name__]
 
 
@@ -164,7 +177,7 @@ def usage_error_line(exc: typer.TyperException) -> str:
 
 def _fail(lines: Sequence[str], code: int = USER_ERROR_EXIT_CODE) -> NoReturn:
     for line in lines:
-        typer.echo(f"error: {line}", err=True)
+        typer.echo(f"error: {one_line(line, MAX_ERROR_CHARS - len('error: '))}", err=True)
     sys.exit(code)
 
 
@@ -176,8 +189,10 @@ def main(argv: Sequence[str] | None = None) -> NoReturn:
     missing, unreadable, malformed or unwritable file (``ValueError`` including
     :class:`~enginecal.errors.EnginecalError` and pydantic ``ValidationError``, ``OSError``,
     ``sqlite3.Error``, usage errors), or an aborted prompt; 130 with ``error: interrupted``
-    after Ctrl-C. Any other exception is a bug and keeps its traceback. With
-    ``ENGINECAL_TRACEBACK=1`` user errors show their traceback too (for debugging).
+    after Ctrl-C (128 + SIGINT, so scripts can tell an interruption from bad input). A group
+    called without a command (``enginecal``, ``enginecal doe``) prints its help and exits 2.
+    Any other exception is a bug and keeps its traceback. With ``ENGINECAL_TRACEBACK=1`` user
+    errors show their traceback too (for debugging).
     """
     debug = bool(os.environ.get("ENGINECAL_TRACEBACK"))
     args = sys.argv[1:] if argv is None else [str(a) for a in argv]
@@ -193,7 +208,7 @@ def main(argv: Sequence[str] | None = None) -> NoReturn:
     except typer.Abort:
         if debug:
             raise
-        _fail(["aborted: no answer was given (end of input)"])
+        _fail(["aborted: a question was not answered (end of input) or not confirmed"])
     except ValueError as exc:  # EnginecalError, EngineSpecError, pydantic ValidationError
         if debug:
             raise

@@ -28,7 +28,8 @@ Helpers
 * :func:`operating_point` — the one builder of an operating point from those options: checks
   every range (speed, load, spark, ambient, φ) *before* the engine file is read or the engine
   built, then the cam positions against the engine; returns ``(spec, point)``.
-* :func:`load_spec` — read and validate ``--engine`` (an empty file or a folder is one line).
+* :func:`load_spec` — read and validate ``--engine`` (an empty file or a folder is one line,
+  :func:`check_engine_file`).
 * :func:`check_out` — check an output path before any work: extension, not a folder, not
   one of the inputs, a writable (possibly still missing) folder. Write it afterwards with
   :func:`enginecal.io.atomic_write` / :func:`enginecal.io.atomic_path`, so that a failed
@@ -58,12 +59,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+from pydantic import ValidationError
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
 from enginecal.errors import EnginecalError, bad, one_line
-from enginecal.io import check_input_file, check_output_path, json_safe
+from enginecal.io import check_output_path, json_safe
 
 if TYPE_CHECKING:
     from enginecal.engines.spec import EngineSpec
@@ -84,6 +86,7 @@ __all__ = [
     "SparkOpt",
     "TAmbOpt",
     "ThrottleOpt",
+    "check_engine_file",
     "check_out",
     "check_out_dir",
     "check_seed",
@@ -336,12 +339,33 @@ def malformed_file(field: str, path: Path | str | None) -> Iterator[None]:
         raise bad(field, one_line(repr(str(path)), 200), f"malformed file ({what})") from exc
 
 
-def load_spec(path: Path | str | None, field: str = "engine") -> EngineSpec:
-    """Read and validate an engine TOML file (``None`` = the bundled engine)."""
+def check_engine_file(path: Path | str | None) -> None:
+    """Refuse a folder or an empty file given as an engine TOML, in one line each
+    (``<path>: is a folder: ...`` / ``<path>: empty file: ...``) instead of one line per
+    missing section; ``None`` (the bundled engine) passes."""
+    if path is None:
+        return
+    p = Path(path)
+    shown = one_line(str(p), 200)
+    try:
+        if p.is_dir():
+            raise bad(shown, "is a folder", "an engine TOML file is needed")
+        if p.is_file() and p.stat().st_size == 0:
+            raise bad(shown, "empty file", "an engine TOML file is needed (see 'enginecal "
+                      "engine show' for the bundled one)")
+    except OSError as exc:  # e.g. a name too long for the file system
+        raise bad(shown, "cannot be read", one_line(exc.strerror or exc, 160)) from None
+
+
+def load_spec(path: Path | str | None) -> EngineSpec:
+    """Read and validate an engine TOML file (``None`` = the bundled engine).
+
+    After :func:`check_engine_file`, every problem is
+    :func:`~enginecal.engines.spec.load_engine`'s: one line each, naming the file or the key.
+    """
     from enginecal.engines.spec import load_engine
 
-    if path is not None:
-        check_input_file(path, field)
+    check_engine_file(path)
     return load_engine(path)
 
 
@@ -380,10 +404,19 @@ def operating_point(
                         ("t_amb_k", t_amb_k), ("phi", phi)):
         finite(name, value)
     spark = spark_value(spark_btdc) if isinstance(spark_btdc, str) else float(spark_btdc)
-    point = OperatingPoint(
-        rpm=rpm, throttle_dia_cm=throttle_dia_cm, bmep_kpa=bmep_kpa, icl_atdc=icl_atdc,
-        ecl_btdc=ecl_btdc, spark_btdc=spark, cmv=cmv.strip().lower(), p_amb_kpa=p_amb_kpa,
-        t_amb_k=t_amb_k, phi=phi,
-    )
+    try:
+        point = OperatingPoint(
+            rpm=rpm, throttle_dia_cm=throttle_dia_cm, bmep_kpa=bmep_kpa, icl_atdc=icl_atdc,
+            ecl_btdc=ecl_btdc, spark_btdc=spark, cmv=cmv.strip().lower(), p_amb_kpa=p_amb_kpa,
+            t_amb_k=t_amb_k, phi=phi,
+        )
+    except ValidationError as err:
+        # the point-wide checks (exactly one load input, ...) carry their own
+        # "field: value: allowed" text; field errors are formatted by the CLI's entry point
+        whole = [str(e["msg"]).removeprefix("Value error, ") for e in err.errors()
+                 if not e["loc"]]
+        if whole:
+            raise EnginecalError.many(whole) from None
+        raise
     spec = load_spec(engine)
     return spec, point.check_against(spec)

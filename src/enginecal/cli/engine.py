@@ -11,9 +11,9 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from enginecal.cli._common import console, emit_json
+from enginecal.cli._common import check_engine_file, console, emit_json
 from enginecal.engines.spec import EngineSpec, load_engine
-from enginecal.errors import bad, one_line
+from enginecal.errors import one_line
 
 __all__ = ["app", "engine_app", "read_engine_file"]
 
@@ -33,24 +33,10 @@ _EnginePath = Annotated[
 
 
 def read_engine_file(path: Path | str | None) -> EngineSpec:
-    """Read and validate an engine TOML file (``None`` = the bundled engine).
-
-    A folder or an empty file is one line (``<path>: is a folder`` / ``<path>: empty file``)
-    instead of one line per missing section; everything else is
-    :func:`~enginecal.engines.spec.load_engine`'s (one line per problem, each naming the file
-    or the key).
-    """
-    if path is not None:
-        p = Path(path)
-        shown = one_line(str(p), 200)
-        try:
-            if p.is_dir():
-                raise bad(shown, "is a folder", "an engine TOML file is needed")
-            if p.is_file() and p.stat().st_size == 0:
-                raise bad(shown, "empty file", "an engine TOML file is needed (see "
-                          "'enginecal engine show' for the bundled one)")
-        except OSError as exc:  # e.g. a name too long for the file system
-            raise bad(shown, "cannot be read", one_line(exc.strerror or exc, 160)) from None
+    """Read and validate an engine TOML file (``None`` = the bundled engine): a folder or an
+    empty file is one line (:func:`~enginecal.cli._common.check_engine_file`), everything else
+    :func:`~enginecal.engines.spec.load_engine`'s (one line per problem)."""
+    check_engine_file(path)
     return load_engine(path)
 
 
