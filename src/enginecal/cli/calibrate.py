@@ -16,7 +16,6 @@ from enginecal.cli._common import (
     check_out_dir,
     emit_json,
     kv_table,
-    load_spec,
     print_point_table,
 )
 from enginecal.errors import bad
@@ -30,6 +29,15 @@ app.add_typer(maps_app, name="maps")
 
 _MODEL_HELP = ("{what} network file (JSON written by 'enginecal train'); default: the bundled "
                "inverse network of the default engine.")
+
+
+def _spec(path: Path | None) -> Any:
+    from enginecal.engines.spec import load_engine
+    from enginecal.io import check_input_file
+
+    if path is not None:
+        check_input_file(path, "--engine")
+    return load_engine(path)
 
 
 def _load_network(path: Path | None, role: str, field: str) -> Any:
@@ -140,7 +148,7 @@ def calibrate_cmd(
         bounds = Bounds(ecl_btdc=(91.0, 126.0))
         fl = syn.full_load_bmep_kpa
     else:
-        spec = load_spec(engine, "--engine")
+        spec = _spec(engine)
         models = CalibrationModels.from_spec(
             spec, fuel=_load_network(fuel_model, "fuel", "--fuel-model"),
             map=_load_network(map_model, "map", "--map-model"),
@@ -229,7 +237,7 @@ def verify_cmd(
 
     if cells < 1 or cells > 10000:
         raise bad("--cells", str(cells), "1..10000")
-    spec = load_spec(engine, "--engine")
+    spec = _spec(engine)
     rep = verify_maps(maps, spec, cells=cells, objective=objective)
     if json_out:
         emit_json(rep)
