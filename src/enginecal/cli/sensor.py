@@ -8,7 +8,19 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from enginecal.cli._common import check_out, check_seed, emit_json, finite, kv_table
+from enginecal.cli._common import (
+    CmvOpt,
+    EngineOpt,
+    JsonOpt,
+    PAmbOpt,
+    SeedOpt,
+    TAmbOpt,
+    check_out,
+    check_seed,
+    emit_json,
+    finite,
+    kv_table,
+)
 from enginecal.errors import bad, show_value
 
 __all__ = ["app", "maf_summary", "print_maf_summary", "sensor_app"]
@@ -32,9 +44,8 @@ def maf_build(
         "train the reference network, the others the compensation.")],
     out: Annotated[Path, typer.Option("--out", help="Sensor file (.json).")] = Path(
         "work/maf_sensor.json"),
-    engine: Annotated[Path | None, typer.Option(
-        "--engine", help="Engine TOML the campaigns ran on (default: the bundled engine).")] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    engine: EngineOpt = None,
+    seed: SeedOpt = 0,
     restarts: Annotated[int, typer.Option("--restarts")] = 5,
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
     start: Annotated[int, typer.Option("--start", help="First hidden size (reference).")] = 4,
@@ -44,12 +55,15 @@ def maf_build(
         "engine (9 high-fidelity runs at T_ref ± 30 K).")] = None,
     figures: Annotated[Path | None, typer.Option(
         "--figures", help="Folder for the §3.6 figures.")] = None,
-    as_json: Annotated[bool, typer.Option("--json")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Build the virtual MAF sensor (Fig. 3-7) from MAF campaigns.
 
-    The sensor file never replaces a store and is written atomically. Example: enginecal
-    sensor maf build --store work/ref.sqlite --store work/amb.sqlite --out work/maf.json
+    The sensor file never replaces a store and is written atomically. Example:
+
+    \b
+        enginecal sensor maf build --store work/ref.sqlite --store work/amb.sqlite \\
+            --out work/maf_sensor.json --json
     """
     from enginecal.cli._common import load_spec
     from enginecal.io import check_input_file
@@ -147,29 +161,32 @@ def print_maf_summary(summary: dict, console: Console | None = None) -> None:
 
 @maf_app.command("predict")
 def maf_predict(
-    rpm: Annotated[float, typer.Option("--rpm", help="Engine speed [rpm].")],
-    icl_atdc: Annotated[float, typer.Option("--icl-atdc", help="Intake centreline [deg].")],
-    ecl_btdc: Annotated[float, typer.Option("--ecl-btdc", help="Exhaust centreline [deg].")],
+    rpm: Annotated[float, typer.Option("--rpm", help="Engine speed [rev/min].")],
+    icl_atdc: Annotated[float, typer.Option(
+        "--icl-atdc", help="Intake cam centreline [deg ATDC gas exchange].")],
+    ecl_btdc: Annotated[float, typer.Option(
+        "--ecl-btdc", help="Exhaust cam centreline [deg BTDC gas exchange].")],
     map_kpa: Annotated[float, typer.Option("--map-kpa", help="Manifold pressure [kPa].")],
-    cmv: Annotated[str, typer.Option("--cmv", help="unblocked | blocked")],
-    p_amb_kpa: Annotated[float, typer.Option(
-        "--p-amb-kpa", help="Ambient pressure [kPa] (default: the reference 101.325).")] = 101.325,
-    t_amb_k: Annotated[float, typer.Option(
-        "--t-amb-k", help="Ambient temperature [K] (default: the reference 298.15).")] = 298.15,
+    cmv: CmvOpt,
+    p_amb_kpa: PAmbOpt = 101.325,
+    t_amb_k: TAmbOpt = 298.15,
     sensor_path: Annotated[Path | None, typer.Option(
         "--sensor", help="Sensor file (default: work/maf_sensor.json if it exists, else the "
         "bundled sensor of the default engine).")] = None,
     allow_outside: Annotated[bool, typer.Option(
         "--allow-outside-domain", help="Evaluate a point outside the sensor's validity domain "
         "(flagged in_domain false) instead of refusing it.")] = False,
-    as_json: Annotated[bool, typer.Option("--json")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Virtual cylinder air flow [kg/h] at one operating point.
 
     Every input is checked against the sensor's validity domain (the networks' training data,
     the ambient-temperature range of the correction); a point outside is refused unless
-    --allow-outside-domain is given. Example: enginecal sensor maf predict --rpm 2000
-    --icl-atdc 115 --ecl-btdc 111 --map-kpa 60 --cmv blocked --p-amb-kpa 85 --t-amb-k 310
+    --allow-outside-domain is given. Example:
+
+    \b
+        enginecal sensor maf predict --rpm 2000 --icl-atdc 115 --ecl-btdc 111 \\
+            --map-kpa 60 --cmv blocked --p-amb-kpa 85 --t-amb-k 310 --json
     """
     from enginecal.sensors.maf import BUNDLED_SENSOR, MafSensor
 
@@ -215,15 +232,18 @@ def burn_build(
         "--store", help="Reference-ambient campaign store(s) or exports; repeat (plan burn, "
         "and maf_reference for the MBT runs).")],
     out: Annotated[Path, typer.Option("--out")] = Path("work/burn_sensor.json"),
-    seed: Annotated[int, typer.Option("--seed")] = 0,
+    seed: SeedOpt = 0,
     restarts: Annotated[int, typer.Option("--restarts")] = 5,
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
-    as_json: Annotated[bool, typer.Option("--json")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Build the burn-duration sensor (rpm, ICL, ECL, MAP, spark, CMV -> burn_10_90_deg).
 
-    The sensor file never replaces a store and is written atomically. Example: enginecal
-    sensor burn build --store work/burn.sqlite --store work/ref.sqlite --out work/burn.json
+    The sensor file never replaces a store and is written atomically. Example:
+
+    \b
+        enginecal sensor burn build --store work/burn.sqlite --store work/ref.sqlite \\
+            --out work/burn_sensor.json
     """
     from enginecal.io import check_input_file
     from enginecal.sensors.burn import BURN_INPUTS, build_burn_sensor

@@ -8,7 +8,15 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from enginecal.cli._common import check_out, check_seed, emit_json, finite, kv_table
+from enginecal.cli._common import (
+    JsonOpt,
+    SeedOpt,
+    check_out,
+    check_seed,
+    emit_json,
+    finite,
+    kv_table,
+)
 from enginecal.errors import bad
 
 __all__ = ["app", "model_app", "predict_cmd", "train_cmd"]
@@ -45,19 +53,24 @@ def train_cmd(
     search: Annotated[bool, typer.Option(
         "--search", help="Structure search of Fig. 3-6 instead of a fixed structure.")] = False,
     gamma: Annotated[float, typer.Option("--gamma", help="msereg ratio γ (3-2); 1 = mse.")] = 1.0,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of split and weights.")] = 0,
-    test_fraction: Annotated[float, typer.Option("--test-fraction")] = 0.2,
+    seed: SeedOpt = 0,
+    test_fraction: Annotated[float, typer.Option(
+        "--test-fraction", help="Share of the rows kept for the test, (0, 1).")] = 0.2,
     restarts: Annotated[int, typer.Option("--restarts", help="Trainings per structure.")] = 3,
     epochs: Annotated[int, typer.Option("--epochs", help="LM epochs per training.")] = 300,
     start: Annotated[int, typer.Option("--start", help="Search: first hidden size.")] = 2,
     max_hidden: Annotated[int, typer.Option("--max-hidden", help="Search: largest.")] = 30,
-    early_stopping: Annotated[bool, typer.Option("--early-stopping")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    early_stopping: Annotated[bool, typer.Option(
+        "--early-stopping", help="Stop each training on a validation share of its rows.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Train an MLP surrogate (Levenberg-Marquardt) and save it; prints structure and errors.
 
-    Example: enginecal train --data runs.parquet --inputs rpm,map_kpa,cmv --output
-    air_flow_kg_per_h --structure 3-8-8-1 --out maf.json --json
+    Example:
+
+    \b
+        enginecal train --data work/runs.parquet --inputs rpm,icl_atdc,ecl_btdc,map_kpa,cmv \\
+            --output air_flow_kg_per_h --search --out work/maf_ref.json --json
     """
     from enginecal.io import check_input_file, read_table
     from enginecal.surrogate import (
@@ -137,8 +150,11 @@ def predict_cmd(
     """Evaluate a saved model on a table; writes the inputs plus the predicted column.
 
     The output never replaces --data or --model and is written atomically (a failed run
-    leaves no partial file). Example: enginecal predict --model maf.json --data query.csv
-    --out pred.csv --check-domain
+    leaves no partial file). Example:
+
+    \b
+        enginecal predict --model work/maf_ref.json --data work/query.csv \\
+            --out work/pred.csv --check-domain
     """
     from enginecal.io import check_input_file, read_table, write_table
     from enginecal.surrogate import load_model
@@ -177,7 +193,10 @@ def export_onnx_cmd(
     """Export a saved model to ONNX (float64; checked against onnxruntime).
 
     The ONNX file never replaces the model and is written atomically; a model with NaN or
-    infinite weights is refused. Example: enginecal model export-onnx maf.json --out maf.onnx
+    infinite weights is refused. Example:
+
+    \b
+        enginecal model export-onnx work/maf_ref.json --out work/maf_ref.onnx
     """
     from enginecal.io import check_input_file
     from enginecal.surrogate import export_onnx, load_model
