@@ -163,6 +163,7 @@ class converted(property):
                 return tuple(one(getattr(obj, n)) for n in names)
 
         super().__init__(fget, doc=text)
+        self.__doc__ = text  # a property subclass keeps its class docstring otherwise
 
 
 def canonical_json(model: BaseModel) -> str:
