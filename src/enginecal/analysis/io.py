@@ -190,7 +190,8 @@ def read_pressure_file(
         Column / channel of the pressure (default: the first of ``pressure_kpa``,
         ``pressure_bar``, ``pressure_pa``, or ``pressure_kpa`` for MDF4).
     pressure_unit : {"kPa", "bar", "Pa"}, optional
-        Unit of ``pressure_channel`` (default: from the default column name, else kPa).
+        Unit of the pressure column used; it overrides the unit its name implies (default:
+        that unit; kPa for other names).
     min_cycles : int
         Fewest cycles accepted.
     field : str
