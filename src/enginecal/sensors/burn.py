@@ -183,6 +183,15 @@ class BurnDurationSensor(Estimator):
         return self
 
     # ------------------------------------------------------------------ predict
+    def predict(self, X: Any) -> np.ndarray:
+        """10–90 % burn duration [deg CA], shape (N,).
+
+        ``X``: a table (dict of columns, pyarrow Table, pandas DataFrame) or a mapping of one
+        point with ``rpm`` [rev/min], ``icl_atdc``, ``ecl_btdc`` [deg], ``map_kpa`` [kPa],
+        ``spark_btdc`` [deg BTDC] and ``cmv``; scalars are broadcast.
+        """
+        return super().predict(X)
+
     def _predict(self, cols: dict) -> np.ndarray:
         """10–90 % burn duration [deg CA] for the six inputs (rpm [rev/min], cams [deg], MAP
         [kPa], spark [deg BTDC], cmv)."""

@@ -105,9 +105,14 @@ _T_SPAN_K = 30.0  # default temperature domain: T_ref ± 30 K (where n is measur
 
 def _cmv_text(cmv: np.ndarray) -> np.ndarray:
     """The CMV column as text (codes 0/1 of the fixed order unblocked/blocked accepted)."""
+    a = np.asarray(cmv).ravel()
+    if a.dtype.kind in "US":
+        return a.astype(object)
+    if a.dtype.kind == "O" and all(isinstance(v, str) for v in a):
+        return a
     levels = KNOWN_CATEGORIES["cmv"]
-    out = np.empty(cmv.size, dtype=object)
-    for i, v in enumerate(cmv.ravel()):
+    out = np.empty(a.size, dtype=object)
+    for i, v in enumerate(a):
         if (isinstance(v, int | float | np.number) and not isinstance(v, bool)
                 and float(v) in (0.0, 1.0)):
             out[i] = levels[int(v)]
@@ -370,6 +375,19 @@ class MafSensor(Estimator):
                     i = int(np.argmax(a <= 0.0))
                     raise bad(name, f"row {i} = {a[i]:g}", "must be > 0")
         return (*arrs, cmv_)
+
+    def predict(self, X: Any) -> np.ndarray:
+        """Cylinder air flow [kg/h] (all cylinders), shape (N,).
+
+        ``X``: a table (dict of columns, pyarrow Table, pandas DataFrame) or a mapping of one
+        point with ``rpm`` [rev/min], ``icl_atdc``, ``ecl_btdc`` [deg], ``map_kpa`` [kPa],
+        ``cmv`` (``unblocked`` / ``blocked``) and optionally ``p_amb_kpa`` [kPa] and
+        ``t_amb_k`` [K] (default: the reference ambient); scalars are broadcast. A
+        non-finite or non-positive value is a one-line error; use :meth:`in_domain` to
+        know whether the point lies inside the data the sensor was trained on, and
+        :meth:`components` for every stage.
+        """
+        return super().predict(X)
 
     def components(self, rpm, icl_atdc, ecl_btdc, map_kpa, cmv, p_amb_kpa=P_REF_KPA,
                    t_amb_k=T_REF_K) -> dict[str, np.ndarray]:
