@@ -5,8 +5,9 @@ two-zone cylinders) one engine cycle (720° crank angle) at a time from its curr
 under actuator commands (:class:`Commands`):
 
 * **actuators** — throttle plate angle, intake and exhaust cam phasers: first-order lags
-  (dissertation eq. 6-12) with rate limits; CMV: travels between unblocked (0) and blocked (1)
-  in its switching time; spark acts at once. Time constants and limits from the engine's
+  (dissertation eq. 6-12) with rate limits, advanced by their exact solution between cylinder
+  events; CMV: travels between unblocked (0) and blocked (1) in its switching time (with a
+  lag of 1 % of it at the end); spark acts at once. Time constants and limits from the engine's
   ``[actuators]`` section (:mod:`enginecal.engines.sections_transient`).
 * **per-cylinder cams** — each cylinder latches the exhaust cam position current at its own
   IVC (its closed cycle then ends, and the cylinder re-opens, at the EVO of that position) and
@@ -60,7 +61,7 @@ RPM_LIMITS = (400.0, 7500.0)
 """Speeds the transient plant accepts [rev/min]; below: stall, above: over-speed (an error)."""
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
-    "cycle", "time_s", "rpm", "torque_nm", "load_torque_nm", "imep_net_kpa", "map_kpa",
+    "cycle", "time_s", "rpm", "torque_nm", "load_torque_nm", "map_kpa",
     "residual_fraction", "air_mg_per_cyl", "fuel_mg_per_cyl", "nox_g_per_s",
     "fuel_flow_kg_per_h", "bsfc_g_per_kwh", "throttle_deg", "icl_atdc", "ecl_btdc",
     "spark_btdc", "cmv", "throttle_deg_cmd", "icl_atdc_cmd", "ecl_btdc_cmd", "spark_btdc_cmd",
@@ -104,14 +105,17 @@ class Commands:
 
 def lag_rate_step(x: float, command: float, dt_s: float, tau_s: float,
                   rate_per_s: float) -> float:
-    """One step of a first-order lag with a rate limit (dx/dt = (x_cmd − x)/τ, |dx/dt| ≤ r).
+    """Exact solution over ``dt_s`` [s] of dx/dt = clip((x_cmd − x)/τ, −r, r) (6-12 with a
+    rate limit): travel at the rate r while |x_cmd − x| > r τ, then the first-order lag.
 
-    The lag is advanced exactly over ``dt_s`` [s] (x + (x_cmd − x)(1 − e^(−dt/τ))), then the
-    change is clipped to ``rate_per_s · dt_s``.
+    The control-oriented model uses the same solution (:mod:`enginecal.control.com`).
     """
-    dx = (command - x) * -math.expm1(-dt_s / tau_s)
-    lim = rate_per_s * dt_s
-    return x + min(max(dx, -lim), lim)
+    e0 = command - x
+    a = max(abs(e0), 1e-12)
+    t1 = max((a - rate_per_s * tau_s) / rate_per_s, 0.0)
+    t_r = min(dt_s, t1)
+    t_e = max(dt_s - t1, 0.0)
+    return command - e0 * (1.0 - rate_per_s * t_r / a) * math.exp(-t_e / tau_s)
 
 
 # ---------------------------------------------------------------------------------- loads
@@ -321,7 +325,6 @@ class TransientEngine:
         a = self.sections.actuators
         x, u = self.actual, self.command
         cmv_rate = 1.0 / a.cmv_switching_time_s
-        dc = min(max(u.cmv - x.cmv, -cmv_rate * dt_s), cmv_rate * dt_s)
         self.actual = Commands(
             throttle_deg=lag_rate_step(x.throttle_deg, u.throttle_deg, dt_s,
                                        a.throttle_time_constant_s,
@@ -331,7 +334,7 @@ class TransientEngine:
             ecl_btdc=lag_rate_step(x.ecl_btdc, u.ecl_btdc, dt_s, a.ecl_time_constant_s,
                                    a.ecl_rate_limit_deg_per_s),
             spark_btdc=u.spark_btdc,
-            cmv=x.cmv + dc,
+            cmv=lag_rate_step(x.cmv, u.cmv, dt_s, 0.01 / cmv_rate, cmv_rate),
         )
 
     def _check_command(self, cmd: Commands) -> Commands:

@@ -1,0 +1,463 @@
+"""The control-oriented model (COM) of the dissertation's chapter 6: one definition, two forms.
+
+Per engine cycle (δ = 120/N s) the COM advances
+
+* the manifold pressure by isothermal filling and emptying (6-4),
+  dP_m/dt = k_m (ṁ_thr − ṁ_cyl), k_m = R T_m / V_m;
+* the throttle flow as a compressible orifice (6-5 … 6-7), ṁ_thr = A_e(α) p_0/√(R T_0) Ψ(P_m/p_0),
+  with the effective area a cubic polynomial in the plate angle α fitted to the simulator;
+* the cylinder air flow ṁ_cyl = F_cyl(N, P_m, ICL, ECL, CMV), a network (6-8);
+* the actuators: throttle, intake and exhaust cam phasers as first-order lags with rate limits
+  (6-12), the CMV travelling in its switching time — each by its exact solution over the
+  cycle (no stiffness however fast the throttle);
+* the speed by rotational dynamics (6-13) in energy form once per cycle,
+  ½ I_eff ω² += (T_eng − T_ext)·4π, against a dynamometer (speed held), a load torque, or a
+  vehicle (T_ext = T_0 + c₂ ω²);
+
+and reports, from the networks for torque, residual fraction, bsfc and NOx (6-9 … 6-11, with
+spark), evaluated at the cycle-mean state: brake torque, MAP, residual fraction, bsfc, NOx,
+air and fuel per cylinder. Inside a cycle the manifold pressure is integrated with ``n_sub``
+classical Runge–Kutta steps at the cycle's speed.
+
+The cycle map is written once (:func:`_cycle_map`, scalar arithmetic and ``tanh``/``sqrt``/
+``fmin``/``fmax`` only) and instantiated twice from the same code object: compiled by numba
+(:meth:`ControlOrientedModel.step`, a few µs) and as a CasADi ``SX`` function of state and
+input (:meth:`ControlOrientedModel.casadi_function`) whose Jacobians are exact (algorithmic
+differentiation) — the form the NMPC uses. Both agree to rounding.
+
+State x: [P_m [Pa], throttle [deg], ICL [deg], ECL [deg], CMV [0..1], N [rpm]];
+input u: [throttle_cmd [deg], ICL_cmd, ECL_cmd, spark [deg BTDC], CMV_cmd, T_0 [N m],
+N_dyno [rpm]]; output y: see :data:`OUTPUTS`.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from enginecal.errors import bad
+
+__all__ = [
+    "DEFAULT_COM_FILE",
+    "INPUTS",
+    "OUTPUTS",
+    "STATES",
+    "ControlOrientedModel",
+    "load_com",
+]
+
+STATES = ("map_pa", "throttle_deg", "icl_atdc", "ecl_btdc", "cmv", "rpm")
+INPUTS = ("throttle_deg_cmd", "icl_atdc_cmd", "ecl_btdc_cmd", "spark_btdc", "cmv_cmd",
+          "load_torque_nm", "dyno_rpm")
+OUTPUTS = ("torque_nm", "map_kpa", "residual_fraction", "bsfc_g_per_kwh", "nox_g_per_s",
+           "air_mg_per_cyl", "fuel_mg_per_cyl", "load_torque_nm", "cycle_time_s", "rpm",
+           "air_flow_kg_per_h", "throttle_flow_kg_per_h")
+N_X, N_U, N_Y = len(STATES), len(INPUTS), len(OUTPUTS)
+DEFAULT_COM_FILE = "com_default.json"
+
+# ------------------------------------------------------------------ parameter-vector layout
+(P_KM, P_P0, P_T0, P_R, P_GAMMA, P_THR_C0, P_THR_C1, P_THR_C2, P_THR_C3, P_THR_AMIN,
+ P_TAU_THR, P_RATE_THR, P_TAU_ICL, P_RATE_ICL, P_TAU_ECL, P_RATE_ECL, P_CMV_RATE,
+ P_INERTIA, P_LOAD_KIND, P_LOAD_C2, P_N_CYL, P_FUEL_AIR, P_N_SUB,
+ P_NET_AIR, P_NET_TQ, P_NET_XRES, P_NET_BSFC, P_NET_NOX, P_PCR, P_HEAD) = range(30)
+"""Scalars first; P_NET_* hold the offsets of the five networks' blocks in the vector."""
+LOAD_DYNO, LOAD_FREE = 0.0, 1.0
+WORK_SIZE = 72  # scratch: first hidden layer (h1 ≤ 64), then up to 6 normalised inputs
+
+
+# ------------------------------------------------------------------ the one definition
+def _net(p, off, a0, a1, a2, a3, a4, a5, work):
+    """A tanh–tanh–linear network block of ``p`` at offset ``off`` on up to six inputs.
+
+    Block: [n_in, h1, h2, x_lo(n_in), x_gain(n_in), y_lo, y_half_span, W1, b1, W2, b2, w3, b3]
+    (the weight layout of :mod:`enginecal.surrogate.network`).
+    """
+    n_in = int(p[off])
+    h1 = int(p[off + 1])
+    h2 = int(p[off + 2])
+    xs = off + 3
+    gs = xs + n_in
+    ylo = p[gs + n_in]
+    yhs = p[gs + n_in + 1]
+    w = gs + n_in + 2
+    b1 = w + h1 * n_in
+    w2 = b1 + h1
+    b2 = w2 + h2 * h1
+    w3 = b2 + h2
+    b3 = w3 + h2
+    for k in range(n_in):  # normalised inputs into the scratch tail
+        if k == 0:
+            a = a0
+        elif k == 1:
+            a = a1
+        elif k == 2:
+            a = a2
+        elif k == 3:
+            a = a3
+        elif k == 4:
+            a = a4
+        else:
+            a = a5
+        work[64 + k] = (a - p[xs + k]) * p[gs + k] - 1.0
+    for j in range(h1):
+        s = p[b1 + j]
+        for k in range(n_in):
+            s = s + p[w + j * n_in + k] * work[64 + k]
+        work[j] = tanh(s)  # noqa: F821 - bound per form
+    y = p[b3]
+    for j in range(h2):
+        s = p[b2 + j]
+        for k in range(h1):
+            s = s + p[w2 + j * h1 + k] * work[k]
+        y = y + p[w3 + j] * tanh(s)  # noqa: F821
+    return (y + 1.0) * yhs + ylo
+
+
+def _throttle_flow(p, thr, pm):
+    """Compressible orifice flow [kg/s] at plate angle ``thr`` [deg], manifold ``pm`` [Pa]."""
+    area = p[P_THR_C0] + thr * (p[P_THR_C1] + thr * (p[P_THR_C2] + thr * p[P_THR_C3]))
+    area = fmax(area, p[P_THR_AMIN])  # noqa: F821
+    g = p[P_GAMMA]
+    pr = fmin(fmax(pm / p[P_P0], p[P_PCR]), 1.0)  # noqa: F821 - choked below the critical ratio
+    lpr = log(pr)  # noqa: F821
+    psi2 = 2.0 * g / (g - 1.0) * (exp(2.0 / g * lpr) - exp((g + 1.0) / g * lpr))  # noqa: F821
+    return area * p[P_P0] / sqrt(p[P_R] * p[P_T0]) * sqrt(fmax(psi2, 1e-14))  # noqa: F821
+
+
+def _actuator(x0, cmd, t, tau, rate):
+    """Exact solution of dx/dt = clip((x_cmd − x)/τ, −r, r) from x0 after time t ≥ 0.
+
+    Rate-limited travel while |x_cmd − x| > r τ, then the first-order lag (6-12).
+    """
+    e0 = cmd - x0
+    a = fmax(fabs(e0), 1e-12)  # noqa: F821
+    t1 = fmax((a - rate * tau) / rate, 0.0)  # noqa: F821 - end of the rate-limited travel
+    t_r = fmin(t, t1)  # noqa: F821
+    t_e = fmax(t - t1, 0.0)  # noqa: F821
+    return cmd - e0 * (1.0 - rate * t_r / a) * exp(-t_e / tau)  # noqa: F821
+
+
+def _actuators(p, x, u, t, act):
+    """Throttle, ICL, ECL, CMV positions at time t of the cycle (from x at its start)."""
+    act[0] = _actuator(x[1], u[0], t, p[P_TAU_THR], p[P_RATE_THR])
+    act[1] = _actuator(x[2], u[1], t, p[P_TAU_ICL], p[P_RATE_ICL])
+    act[2] = _actuator(x[3], u[2], t, p[P_TAU_ECL], p[P_RATE_ECL])
+    act[3] = _actuator(x[4], u[4], t, 0.01 / p[P_CMV_RATE], p[P_CMV_RATE])
+
+
+def _rhs(p, pm, act, rpm, work):
+    """(dP_m/dt [Pa/s], ṁ_cyl [kg/s], ṁ_thr [kg/s]) at actuator positions ``act``."""
+    mc = _net(p, int(p[P_NET_AIR]), rpm, pm * 1e-3, act[1], act[2], act[3], 0.0, work) / 3600.0
+    mt = _throttle_flow(p, act[0], pm)
+    return p[P_KM] * (mt - mc), mc, mt
+
+
+def _cycle_map(p, x, u, x_next, y, act, mean, work):
+    """One engine cycle of the COM: x → x_next, outputs y (see the module docstring).
+
+    The actuators follow their exact solutions; P_m and the cycle's air and throttle masses
+    are integrated by ``n_sub`` classical Runge–Kutta steps at the cycle's speed.
+    """
+    rpm = x[5]
+    dt_cycle = 120.0 / rpm
+    n_sub = int(p[P_N_SUB])
+    h = dt_cycle / n_sub
+    pm = x[0]
+    m_air = 0.0
+    m_thr = 0.0
+    mean[0] = 0.5 * pm
+    for i in range(4):
+        mean[i + 1] = 0.5 * x[i + 1]
+    t = 0.0
+    for _ in range(n_sub):
+        _actuators(p, x, u, t, act)
+        d1, c1, q1 = _rhs(p, pm, act, rpm, work)
+        _actuators(p, x, u, t + 0.5 * h, act)
+        d2, c2, q2 = _rhs(p, pm + 0.5 * h * d1, act, rpm, work)
+        d3, c3, q3 = _rhs(p, pm + 0.5 * h * d2, act, rpm, work)
+        _actuators(p, x, u, t + h, act)
+        d4, c4, q4 = _rhs(p, pm + h * d3, act, rpm, work)
+        pm = pm + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+        m_air = m_air + h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        m_thr = m_thr + h / 6.0 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
+        t = t + h
+        mean[0] = mean[0] + pm
+        for i in range(4):
+            mean[i + 1] = mean[i + 1] + act[i]
+    mean[0] = (mean[0] - 0.5 * pm) / n_sub  # trapezoidal cycle means of the sub-step states
+    x_next[0] = pm
+    for i in range(4):
+        mean[i + 1] = (mean[i + 1] - 0.5 * act[i]) / n_sub
+        x_next[i + 1] = act[i]
+    pm_kpa = mean[0] * 1e-3
+    spark = u[3]
+    torque = _net(p, int(p[P_NET_TQ]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
+    xres = _net(p, int(p[P_NET_XRES]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
+    bsfc = _net(p, int(p[P_NET_BSFC]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
+    nox_ei = _net(p, int(p[P_NET_NOX]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
+    air_kg = m_air  # over the cycle, all cylinders
+    fuel_kg = air_kg * p[P_FUEL_AIR]
+    omega = rpm * math.pi / 30.0
+    if p[P_LOAD_KIND] == LOAD_DYNO:
+        t_load = torque
+        x_next[5] = u[6]
+    else:
+        t_load = u[5] + p[P_LOAD_C2] * omega * omega
+        e_kin = 0.5 * p[P_INERTIA] * omega * omega + (torque - t_load) * 4.0 * math.pi
+        omega_next = sqrt(fmax(2.0 * e_kin / p[P_INERTIA], 1.0))  # noqa: F821
+        x_next[5] = omega_next * 30.0 / math.pi
+    y[0] = torque
+    y[1] = pm_kpa
+    y[2] = xres
+    y[3] = bsfc
+    y[4] = nox_ei * fuel_kg / dt_cycle
+    y[5] = air_kg / p[P_N_CYL] * 1e6
+    y[6] = fuel_kg / p[P_N_CYL] * 1e6
+    y[7] = t_load
+    y[8] = dt_cycle
+    y[9] = rpm
+    y[10] = air_kg / dt_cycle * 3600.0
+    y[11] = m_thr / dt_cycle * 3600.0
+
+
+_DEFINITION = (_net, _throttle_flow, _actuator, _actuators, _rhs, _cycle_map)
+
+
+def _instantiate(namespace: dict) -> dict:
+    """The definition's functions rebuilt with ``namespace`` for the math primitives (and for
+    each other), so that both forms run the same code objects."""
+    g = {"math": math, "int": int, "range": range, **namespace}
+    out = {}
+    for f in _DEFINITION:
+        out[f.__name__] = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__)
+    g.update(out)
+    return out
+
+
+def _numba_forms():
+    ns = {"tanh": math.tanh, "sqrt": math.sqrt, "fmin": min, "fmax": max, "exp": math.exp,
+          "log": math.log, "fabs": abs}
+    g = {"math": math, **ns, **{k: globals()[k] for k in (
+        "P_KM", "P_P0", "P_T0", "P_R", "P_GAMMA", "P_THR_C0", "P_THR_C1", "P_THR_C2",
+        "P_THR_C3", "P_THR_AMIN", "P_TAU_THR", "P_RATE_THR", "P_TAU_ICL", "P_RATE_ICL",
+        "P_TAU_ECL", "P_RATE_ECL", "P_CMV_RATE", "P_INERTIA", "P_LOAD_KIND", "P_LOAD_C2",
+        "P_N_CYL", "P_FUEL_AIR", "P_N_SUB", "P_NET_AIR", "P_NET_TQ", "P_NET_XRES",
+        "P_NET_BSFC", "P_NET_NOX", "P_PCR", "LOAD_DYNO")}}
+    compiled = {}
+    for f in _DEFINITION:  # in dependency order: each sees the compiled ones before it
+        fn = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__)
+        fn.__module__ = __name__
+        fn.__qualname__ = f"_numba{f.__name__}"
+        compiled[f.__name__] = njit(cache=True)(fn)
+        g[f.__name__] = compiled[f.__name__]
+    return compiled
+
+
+_NUMBA = _numba_forms()
+
+
+@njit(cache=True)
+def _step_many(p, x, u, n_cycles, xs, ys):
+    """``n_cycles`` cycles from x with input u held: states (n+1, N_X) and outputs (n, N_Y)."""
+    act = np.zeros(4)
+    mean = np.zeros(5)
+    work = np.zeros(WORK_SIZE)
+    for i in range(x.size):
+        xs[0, i] = x[i]
+    for c in range(n_cycles):
+        _cycle_map_nb(p, xs[c], u, xs[c + 1], ys[c], act, mean, work)
+    return 0
+
+
+_cycle_map_nb = _NUMBA["_cycle_map"]
+
+
+# ------------------------------------------------------------------ the model object
+def _net_block(model) -> np.ndarray:
+    """Flat block of a fitted :class:`~enginecal.surrogate.MLPSurrogate` (layout of _net)."""
+    h1, h2 = (int(h) for h in model.hidden)
+    n_in = int(model.n_features_in_)
+    span = model._x_span()
+    gain = 2.0 / span
+    y_half = (model.y_hi_ - model.y_lo_) / 2.0
+    return np.concatenate(([n_in, h1, h2], model.x_lo_, gain, [model.y_lo_, y_half],
+                           np.asarray(model.weights_, dtype=float)))
+
+
+NETWORKS = {
+    "air": ("air_flow_kg_per_h", ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "cmv")),
+    "torque": ("torque_nm", ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv")),
+    "residual": ("residual_fraction",
+                 ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv")),
+    "bsfc": ("bsfc_g_per_kwh", ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv")),
+    "nox": ("nox_ei_g_per_kg", ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv")),
+}
+"""The COM networks: output column and input columns (6-8 … 6-11, NOx as emission index)."""
+
+
+class ControlOrientedModel:
+    """The fitted COM of one engine: parameters (scalars + five networks) and both forms.
+
+    Build it with :func:`enginecal.control.com_fit.fit_com` or load a saved one with
+    :func:`load_com`; :meth:`plant` gives a cycle-by-cycle plant with the interface of
+    :class:`enginecal.sim.transient.TransientEngine`.
+    """
+
+    def __init__(self, scalars: dict[str, float], networks: dict[str, np.ndarray],
+                 info: dict | None = None) -> None:
+        self.scalars = dict(scalars)
+        self.networks = {k: np.asarray(v, dtype=float) for k, v in networks.items()}
+        self.info = dict(info or {})
+        self.p = self._pack(LOAD_DYNO, 0.0, self.scalars["engine_inertia_kg_m2"])
+
+    def _pack(self, load_kind: float, load_c2: float, inertia: float) -> np.ndarray:
+        s = self.scalars
+        head = np.zeros(P_HEAD)
+        head[P_KM] = s["k_m_pa_per_kg"]
+        head[P_P0] = s["p_amb_pa"]
+        head[P_T0] = s["t_amb_k"]
+        head[P_R] = s["r_j_per_kg_k"]
+        head[P_GAMMA] = s["gamma"]
+        head[P_PCR] = (2.0 / (s["gamma"] + 1.0)) ** (s["gamma"] / (s["gamma"] - 1.0))
+        head[P_THR_C0:P_THR_C3 + 1] = s["throttle_area_poly_m2"]
+        head[P_THR_AMIN] = s["throttle_area_min_m2"]
+        head[P_TAU_THR] = s["throttle_time_constant_s"]
+        head[P_RATE_THR] = s["throttle_rate_limit_deg_per_s"]
+        head[P_TAU_ICL] = s["icl_time_constant_s"]
+        head[P_RATE_ICL] = s["icl_rate_limit_deg_per_s"]
+        head[P_TAU_ECL] = s["ecl_time_constant_s"]
+        head[P_RATE_ECL] = s["ecl_rate_limit_deg_per_s"]
+        head[P_CMV_RATE] = 1.0 / s["cmv_switching_time_s"]
+        head[P_INERTIA] = inertia
+        head[P_LOAD_KIND] = load_kind
+        head[P_LOAD_C2] = load_c2
+        head[P_N_CYL] = s["n_cylinders"]
+        head[P_FUEL_AIR] = s["fuel_air_ratio"]
+        head[P_N_SUB] = s.get("n_sub", 2)
+        blocks = []
+        off = P_HEAD
+        for key, idx in (("air", P_NET_AIR), ("torque", P_NET_TQ), ("residual", P_NET_XRES),
+                         ("bsfc", P_NET_BSFC), ("nox", P_NET_NOX)):
+            head[idx] = off
+            blocks.append(self.networks[key])
+            off += self.networks[key].size
+            h = self.networks[key][1:3]
+            if h[0] > 64 or self.networks[key][0] > 6:
+                raise bad("networks", f"{key} {int(h[0])}-{int(h[1])}",
+                          "at most 6 inputs and 64 neurons in the first hidden layer")
+        return np.concatenate([head, *blocks])
+
+    def parameters(self, load=None, sections=None) -> np.ndarray:
+        """The parameter vector for a load (default: dynamometer)."""
+        from enginecal.sim.transient import Dynamometer, TorqueLoad, VehicleLoad
+
+        inertia = self.scalars["engine_inertia_kg_m2"]
+        if load is None or isinstance(load, Dynamometer):
+            return self._pack(LOAD_DYNO, 0.0, inertia)
+        if isinstance(load, TorqueLoad):
+            return self._pack(LOAD_FREE, 0.0, inertia + load.extra_inertia_kg_m2)
+        if isinstance(load, VehicleLoad):
+            v = sections.vehicle
+            d = sections.driveline
+            i = d.overall_ratio(load.gear)
+            rw = v.wheel_radius_m
+            c2 = (0.5 * v.air_density_kg_per_m3 * v.drag_coefficient * v.frontal_area_m2
+                  * (rw / i) ** 2 * rw / (i * d.efficiency))
+            return self._pack(LOAD_FREE, c2, load.inertia_kg_m2(sections))
+        raise bad("load", type(load).__name__, "Dynamometer, TorqueLoad or VehicleLoad")
+
+    # ---------------------------------------------------------------- numeric form
+    def step(self, x, u, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One cycle with the compiled form: (x_next, y)."""
+        xs = np.zeros((2, N_X))
+        ys = np.zeros((1, N_Y))
+        _step_many(self.p if p is None else p, np.asarray(x, dtype=float),
+                   np.asarray(u, dtype=float), 1, xs, ys)
+        return xs[1], ys[0]
+
+    def simulate(self, x0, u, n_cycles: int, p: np.ndarray | None = None):
+        """``n_cycles`` cycles with u held: states (n+1, N_X), outputs (n, N_Y)."""
+        xs = np.zeros((n_cycles + 1, N_X))
+        ys = np.zeros((n_cycles, N_Y))
+        _step_many(self.p if p is None else p, np.asarray(x0, dtype=float),
+                   np.asarray(u, dtype=float), int(n_cycles), xs, ys)
+        return xs, ys
+
+    def steady_state(self, rpm: float, throttle_deg: float, icl_atdc: float, ecl_btdc: float,
+                     spark_btdc: float, cmv: float = 0.0) -> np.ndarray:
+        """The state at which the manifold is in equilibrium (ṁ_thr = ṁ_cyl), dynamometer."""
+        from scipy.optimize import brentq
+
+        p = self.p
+        work = np.zeros(WORK_SIZE)
+        f = _NUMBA["_throttle_flow"]
+        net = _NUMBA["_net"]
+
+        def balance(pm):
+            mc = net(p, int(p[P_NET_AIR]), rpm, pm * 1e-3, icl_atdc, ecl_btdc, cmv, 0.0,
+                     work) / 3600.0
+            return f(p, throttle_deg, pm) - mc
+
+        p0 = self.scalars["p_amb_pa"]
+        lo, hi = 0.1 * p0, 0.9999 * p0
+        pm = brentq(balance, lo, hi, xtol=1e-6) if balance(lo) * balance(hi) < 0 else hi
+        return np.array([pm, throttle_deg, icl_atdc, ecl_btdc, cmv, rpm])
+
+    # ---------------------------------------------------------------- symbolic form
+    def casadi_function(self, p: np.ndarray | None = None):
+        """``casadi.Function('com_cycle', [x, u], [x_next, y])`` of the same cycle map (SX)."""
+        import casadi as ca
+
+        ns = {"tanh": ca.tanh, "sqrt": ca.sqrt, "fmin": ca.fmin, "fmax": ca.fmax, "exp": ca.exp,
+              "log": ca.log, "fabs": ca.fabs,
+              **{k: v for k, v in globals().items() if k.startswith("P_") or k == "LOAD_DYNO"}}
+        forms = _instantiate(ns)
+        x = ca.SX.sym("x", N_X)
+        u = ca.SX.sym("u", N_U)
+        x_next = ca.SX.zeros(N_X)
+        y = ca.SX.zeros(N_Y)
+        scratch = [ca.SX.zeros(n) for n in (4, 5, WORK_SIZE)]
+        forms["_cycle_map"](self.p if p is None else p, x, u, x_next, y, *scratch)
+        return ca.Function("com_cycle", [x, u], [x_next, y], ["x", "u"], ["x_next", "y"])
+
+    # ---------------------------------------------------------------- files
+    def to_dict(self) -> dict:
+        """JSON-ready content (scalars, network blocks, fit info)."""
+        return {"scalars": self.scalars,
+                "networks": {k: v.tolist() for k, v in self.networks.items()},
+                "info": self.info}
+
+    def save(self, path) -> Path:
+        """Write the COM as a JSON artifact (atomic)."""
+        from enginecal.io import json_safe, write_json
+
+        return write_json(path, json_safe(self.to_dict()), format="enginecal.control.com",
+                          version=1)
+
+    def plant(self, start, load=None, sections=None):
+        """A cycle-by-cycle plant (:class:`enginecal.control.com_plant.ComPlant`)."""
+        from enginecal.control.com_plant import ComPlant
+
+        return ComPlant(self, start, load, sections)
+
+
+def load_com(path=None) -> ControlOrientedModel:
+    """A saved COM (default: the bundled one of the default engine)."""
+    from enginecal.io import read_json
+
+    if path is None:
+        from importlib import resources
+
+        path = Path(str(resources.files("enginecal.control") / "data" / DEFAULT_COM_FILE))
+        if not path.exists():
+            raise bad("com", str(path), "the bundled COM is missing: run "
+                      "scripts/build_com_data.py (or 'enginecal com build')")
+    d = read_json(path, "com", format="enginecal.control.com")
+    try:
+        return ControlOrientedModel(d["scalars"], d["networks"], d.get("info"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise bad("com", str(path), f"not a complete COM file ({exc})") from None

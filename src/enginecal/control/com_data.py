@@ -1,0 +1,93 @@
+"""Steady training data of the control-oriented model, from the high-fidelity engine.
+
+A Latin-hypercube plan over speed, throttle plate angle, both cams, spark and CMV (the COM's
+inputs, chapter 6), each point a converged :meth:`enginecal.sim.engine.Engine.simulate` run,
+warm-started from the nearest previous point (points sorted by CMV, speed and throttle). The
+rows carry the plan inputs and the steady outputs the COM networks learn (air flow, torque,
+residual fraction, bsfc, NOx) with the MAP the networks take as an input.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["COM_PLAN_RANGES", "collect_com_data", "com_plan"]
+
+COM_PLAN_RANGES: dict[str, tuple[float, float]] = {
+    "rpm": (1000.0, 4000.0),
+    "throttle_deg": (6.0, 40.0),
+    "icl_atdc": (95.0, 135.0),
+    "ecl_btdc": (91.0, 131.0),
+    "spark_btdc": (10.0, 45.0),
+}
+"""Plan ranges: the speeds of the chapter 6/7 scenarios (1500–3300 rpm) with margin, throttle
+angles of part load to near full load, the cams' phasing ranges, a spark band around MBT."""
+
+COLUMNS = ("rpm", "throttle_deg", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv", "map_kpa",
+           "air_flow_kg_per_h", "torque_nm", "residual_fraction", "bsfc_g_per_kwh",
+           "nox_ei_g_per_kg", "fuel_flow_kg_per_h", "imep_net_kpa", "converged", "cycles")
+
+
+def com_plan(n: int, seed: int = 0, blocked_fraction: float = 0.3) -> list[dict]:
+    """``n`` plan points (maximin-free scrambled LHS from scipy, seeded), CMV blocked in a
+    ``blocked_fraction`` of them; sorted for warm starts (CMV, speed, throttle)."""
+    from scipy.stats import qmc
+
+    names = list(COM_PLAN_RANGES)
+    u = qmc.LatinHypercube(d=len(names) + 1, seed=seed).random(n)
+    pts = []
+    for row in u:
+        p = {k: COM_PLAN_RANGES[k][0] + row[i] * (COM_PLAN_RANGES[k][1] - COM_PLAN_RANGES[k][0])
+             for i, k in enumerate(names)}
+        p["cmv"] = 1.0 if row[-1] < blocked_fraction else 0.0
+        pts.append(p)
+    pts.sort(key=lambda p: (p["cmv"], round(p["rpm"] / 250.0), p["throttle_deg"]))
+    return pts
+
+
+def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002,
+                     progress: Callable[[int, int, dict], None] | None = None) -> dict:
+    """Run the plan on the high-fidelity engine; returns columns (dict of arrays).
+
+    ``tolerance`` is the steady solver's per-cycle settling tolerance (tighter than the 0.5 %
+    default, so the data sit close to the periodic state the transient plant settles to).
+    """
+    from enginecal.sim.engine import Engine, SimulationOptions
+    from enginecal.sim.operating_point import OperatingPoint
+
+    eng = Engine(spec, SimulationOptions(tolerance=tolerance, max_cycles=40))
+    rows = []
+    warm = None
+    last_key = None
+    for i, p in enumerate(com_plan(n, seed)):
+        d_cm = spec.intake.throttle_equivalent_diameter_m(p["throttle_deg"]) * 100.0
+        op = OperatingPoint(rpm=p["rpm"], throttle_dia_cm=max(d_cm, 0.3),
+                            icl_atdc=p["icl_atdc"], ecl_btdc=p["ecl_btdc"],
+                            spark_btdc=p["spark_btdc"],
+                            cmv="blocked" if p["cmv"] > 0.5 else "unblocked")
+        key = p["cmv"]
+        t0 = time.perf_counter()
+        try:
+            sol = eng.simulate(op, warm if key == last_key else None)
+        except Exception as exc:  # a failed point is skipped and reported
+            if progress is not None:
+                progress(i, n, {"error": str(exc).splitlines()[0]})
+            continue
+        warm, last_key = sol.warm_start, key
+        o = sol.outputs
+        row = {**p, **{k: float(o[k]) for k in COLUMNS if k in o and k not in p}}
+        row["converged"] = float(bool(o["converged"]))
+        row["cycles"] = float(o["cycles"])
+        row["wall_time_s"] = time.perf_counter() - t0
+        if not all(math.isfinite(row[k]) for k in ("map_kpa", "air_flow_kg_per_h",
+                                                   "torque_nm")):
+            continue
+        rows.append(row)
+        if progress is not None:
+            progress(i, n, row)
+    cols = {k: np.array([r[k] for r in rows], dtype=float) for k in (*COLUMNS, "wall_time_s")}
+    return cols

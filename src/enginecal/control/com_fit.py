@@ -1,0 +1,126 @@
+"""Fitting the control-oriented model to the high-fidelity engine (``enginecal com build``).
+
+From steady high-fidelity data (:func:`enginecal.control.com_data.collect_com_data`):
+
+* **throttle** (6-5 … 6-7): the effective area each steady point implies,
+  A_e = ṁ_air / (p_0/√(R T_0) Ψ(P_m/p_0)), for points below a pressure ratio of 0.95 (near 1
+  the orifice function carries no information), fitted by a cubic polynomial in the plate
+  angle with relative weights; the area floor is the throttle table's leakage area.
+* **manifold** (6-4): k_m = R T_m (1 + F/A) / V_m with V_m the volume downstream of the throttle
+  (plenum, runners, ports) and T_m the ambient temperature (adiabatic throttling keeps the
+  stagnation temperature); (1 + F/A) because the networks count air while the manifold holds
+  the premixed charge.
+* **networks** (6-8 … 6-11): tanh–tanh–linear MLPs (:class:`enginecal.surrogate.MLPSurrogate`,
+  Levenberg–Marquardt with early stopping) for air flow, torque, residual fraction, bsfc (on
+  points with more than 5 N m) and NOx emission index.
+* **actuators and driveline** from the engine's transient sections.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from enginecal.control.com import NETWORKS, ControlOrientedModel, _net_block
+
+__all__ = ["fit_com", "fit_throttle_area", "manifold_volume_m3"]
+
+
+def _psi(pr: np.ndarray, gamma: float) -> np.ndarray:
+    pcr = (2.0 / (gamma + 1.0)) ** (gamma / (gamma - 1.0))
+    pr = np.clip(pr, pcr, 1.0)
+    return np.sqrt(np.maximum(2.0 * gamma / (gamma - 1.0)
+                              * (pr ** (2.0 / gamma) - pr ** ((gamma + 1.0) / gamma)), 0.0))
+
+
+def manifold_volume_m3(spec) -> float:
+    """Intake volume downstream of the throttle [m³]: plenum + runners + ports."""
+    it = spec.intake
+    n_c = spec.geometry.n_cylinders
+    port_d_eq = spec.valves.intake.count**0.5 * it.port_diameter_m
+    runner = 0.25 * math.pi * it.runner_diameter_m**2 * it.runner_length_m
+    port = 0.25 * math.pi * port_d_eq**2 * it.port_length_m
+    return it.plenum_volume_m3 + n_c * (runner + port)
+
+
+def fit_throttle_area(angle_deg, air_kg_per_h, map_kpa, p_amb_pa: float, t_amb_k: float,
+                      r: float, gamma: float, max_ratio: float = 0.95):
+    """Cubic A_e(α) [m²] (coefficients c0..c3) from steady points; (coefficients, rel. rms)."""
+    a = np.asarray(angle_deg, dtype=float)
+    pr = np.asarray(map_kpa, dtype=float) * 1e3 / p_amb_pa
+    m = np.asarray(air_kg_per_h, dtype=float) / 3600.0
+    keep = pr < max_ratio
+    area = m[keep] / (p_amb_pa / math.sqrt(r * t_amb_k) * _psi(pr[keep], gamma))
+    x = a[keep]
+    vander = np.vstack([x**k for k in range(4)]).T
+    w = 1.0 / area
+    coef, *_ = np.linalg.lstsq(vander * w[:, None], area * w, rcond=None)
+    rel = (vander @ coef - area) / area
+    return coef, float(np.sqrt(np.mean(rel**2))), int(keep.sum())
+
+
+def fit_com(spec, data: dict, sections=None, hidden: tuple[int, int] = (8, 8), seed: int = 0,
+            n_restarts: int = 3, p_amb_kpa: float = 101.325, t_amb_k: float = 298.15,
+            phi: float = 1.0, n_sub: int = 2) -> ControlOrientedModel:
+    """The COM of ``spec`` fitted to steady high-fidelity ``data`` (columns as arrays)."""
+    from enginecal.engines.sections_transient import transient_sections
+    from enginecal.physics import thermo
+    from enginecal.surrogate import MLPSurrogate
+
+    sec = sections if sections is not None else transient_sections(spec)
+    cols = {k: np.asarray(v, dtype=float) for k, v in data.items()}
+    fresh = thermo.UnburnedMixture(phi, 0.0)
+    r = fresh.r_j_per_kg_k
+    cp = float(fresh.cp(t_amb_k))
+    gamma = cp / (cp - r)
+    f = phi / thermo.stoich_afr()
+    p0 = p_amb_kpa * 1e3
+    coef, rel_rms, n_thr = fit_throttle_area(cols["throttle_deg"], cols["air_flow_kg_per_h"],
+                                             cols["map_kpa"], p0, t_amb_k, r, gamma)
+    it = spec.intake
+    a_min = it.throttle_cd * it.throttle_bore_area_m2 * float(it.throttle_area_fraction[0])
+    v_m = manifold_volume_m3(spec)
+    act, drv = sec.actuators, sec.driveline
+    scalars = {
+        "k_m_pa_per_kg": r * t_amb_k * (1.0 + f) / v_m,
+        "manifold_volume_m3": v_m,
+        "p_amb_pa": p0, "t_amb_k": t_amb_k, "r_j_per_kg_k": r, "gamma": gamma,
+        "throttle_area_poly_m2": [float(c) for c in coef],
+        "throttle_area_min_m2": a_min,
+        "throttle_time_constant_s": act.throttle_time_constant_s,
+        "throttle_rate_limit_deg_per_s": act.throttle_rate_limit_deg_per_s,
+        "icl_time_constant_s": act.icl_time_constant_s,
+        "icl_rate_limit_deg_per_s": act.icl_rate_limit_deg_per_s,
+        "ecl_time_constant_s": act.ecl_time_constant_s,
+        "ecl_rate_limit_deg_per_s": act.ecl_rate_limit_deg_per_s,
+        "cmv_switching_time_s": act.cmv_switching_time_s,
+        "engine_inertia_kg_m2": drv.engine_inertia_kg_m2,
+        "n_cylinders": float(spec.geometry.n_cylinders),
+        "displacement_m3": spec.geometry.displacement_m3,
+        "fuel_air_ratio": f,
+        "icl_default_atdc": float(spec.valves.intake.default_centreline),
+        "ecl_default_btdc": float(spec.valves.exhaust.default_centreline),
+        "n_sub": float(n_sub),
+    }
+    networks, fit_info = {}, {}
+    for key, (out, inputs) in NETWORKS.items():
+        mask = np.all([np.isfinite(cols[c]) for c in (*inputs, out)], axis=0)
+        if key == "bsfc":
+            mask &= cols["torque_nm"] > 5.0
+        table = {c: cols[c][mask] for c in (*inputs, out)}
+        model = MLPSurrogate(hidden=hidden, n_restarts=n_restarts, max_epochs=300,
+                             early_stopping=True, seed=seed, inputs=list(inputs),
+                             output=out).fit(table)
+        networks[key] = _net_block(model)
+        y = table[out]
+        pred = model.predict(table)
+        fit_info[key] = {"output": out, "inputs": list(inputs), "rows": int(mask.sum()),
+                         "structure": model.structure_, "train_rmse": model.train_rmse_,
+                         "rel_rmse": float(np.sqrt(np.mean((pred - y) ** 2))
+                                           / max(np.std(y), 1e-12)),
+                         "input_lo": model.x_lo_.tolist(), "input_hi": model.x_hi_.tolist()}
+    info = {"engine": spec.name, "rows": len(cols["rpm"]),
+            "throttle_fit": {"rel_rms": rel_rms, "rows": n_thr}, "networks": fit_info,
+            "seed": seed}
+    return ControlOrientedModel(scalars, networks, info)
