@@ -151,4 +151,5 @@ class ValidityDomain:
                 and np.isfinite(pts).all()):
             raise bad("domain", "non-finite values", "finite ranges and training points")
         return cls(lower=lower, upper=upper, categorical=cat, levels=levels, points=pts,
-                   threshold=float(d["threshold"]), margin=float(d["margin"]))
+                   threshold=(np.inf if d["threshold"] is None else float(d["threshold"])),
+                   margin=float(d["margin"]))
