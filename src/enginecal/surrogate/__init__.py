@@ -1,7 +1,9 @@
 """Neural-network surrogates (dissertation §3.3–3.5, docs/design.md §6.4).
 
 * :class:`MLPSurrogate` — tanh–tanh–linear MLP, Levenberg–Marquardt on msereg (3-2),
-  restarts, optional early stopping, analytic input gradients, validity domain.
+  restarts, optional early stopping, analytic input gradients, validity domain; an
+  :class:`enginecal.estimator.Estimator` (``fit(table)``, ``predict``, ``predict_gradient``,
+  ``in_domain``, ``save`` / ``load``).
 * :func:`structure_search` — the systematic procedure of Fig. 3-6.
 * :func:`save_model` / :func:`load_model` (JSON or NPZ, never pickle) and
   :func:`export_onnx`.
