@@ -101,6 +101,10 @@ ENGINE_FILES = [
     ("100-kB-name", "longname.toml", r"^error: name: 'xxx", 1),
     ("not-a-table", "onlyname.toml", r"geometry", None),
     ("name-too-long", "x" * 300 + ".toml", r"xxx.*(too long|cannot be read)", 1),
+    ("5-MB-file", "big.toml", r"big\.toml: \d+ bytes: too large", 1),
+    *([("dev-zero", "/dev/zero", r"/dev/zero: not a regular file", 1),
+       ("dev-null", "/dev/null", r"/dev/null: not a regular file", 1)]
+      if Path("/dev/zero").exists() else []),
 ]
 
 POINT = ["--rpm", "3000", "--throttle-dia-cm", "2"]
@@ -122,6 +126,8 @@ ENGINE_COMMANDS = [
 @pytest.mark.parametrize(("case", "name", "match", "lines"), ENGINE_FILES,
                          ids=[c[0] for c in ENGINE_FILES])
 def test_bad_engine_file(d, cmd_id, before, after, case, name, match, lines):
+    if name == "big.toml":  # written only here: 5 MB for every case would be slow
+        (d / name).write_text(default_engine_text() + "# padding\n" * 500_000, encoding="utf-8")
     snap = snapshot(d)
     assert_user_error([*before, str(d / name), *after], match, cwd=d, lines=lines)
     assert_unchanged(d, snap)

@@ -167,6 +167,9 @@ SeedOpt = Annotated[
     int, typer.Option("--seed", metavar="N", help="Seed of the random numbers, 0..4294967295.")
 ]
 
+MAX_ENGINE_FILE_BYTES = 4 * 2**20
+"""Largest engine TOML file read (the bundled one has about 20 kB)."""
+
 MAX_SEED = 2**32 - 1
 """Largest accepted ``--seed`` (NumPy's legacy seed range)."""
 
@@ -340,9 +343,10 @@ def malformed_file(field: str, path: Path | str | None) -> Iterator[None]:
 
 
 def check_engine_file(path: Path | str | None) -> None:
-    """Refuse a folder or an empty file given as an engine TOML, in one line each
-    (``<path>: is a folder: ...`` / ``<path>: empty file: ...``) instead of one line per
-    missing section; ``None`` (the bundled engine) passes."""
+    """Refuse a folder, a device or pipe, an empty or a huge file given as an engine TOML, in
+    one line each (``<path>: is a folder: ...``, ``<path>: empty file: ...``) instead of one
+    line per missing section or a read that never ends; ``None`` (the bundled engine)
+    passes."""
     if path is None:
         return
     p = Path(path)
@@ -350,9 +354,15 @@ def check_engine_file(path: Path | str | None) -> None:
     try:
         if p.is_dir():
             raise bad(shown, "is a folder", "an engine TOML file is needed")
-        if p.is_file() and p.stat().st_size == 0:
+        if p.exists() and not p.is_file():  # /dev/zero, a pipe: reading could never end
+            raise bad(shown, "not a regular file", "an engine TOML file is needed")
+        size = p.stat().st_size if p.is_file() else None
+        if size == 0:
             raise bad(shown, "empty file", "an engine TOML file is needed (see 'enginecal "
                       "engine show' for the bundled one)")
+        if size is not None and size > MAX_ENGINE_FILE_BYTES:
+            raise bad(shown, f"{size} bytes", f"too large for an engine TOML file (at most "
+                      f"{MAX_ENGINE_FILE_BYTES // 2**20} MiB)")
     except OSError as exc:  # e.g. a name too long for the file system
         raise bad(shown, "cannot be read", one_line(exc.strerror or exc, 160)) from None
 
