@@ -5,31 +5,28 @@ Option aliases
 ``Annotated`` types; use one as a parameter's annotation with the default as the parameter's
 default, e.g. ``engine: EngineOpt = None``. The names are stable (other stages use them).
 
-========================  ===================  ================================================
-alias                     option               value
-========================  ===================  ================================================
-``EngineOpt``             ``--engine PATH``    engine TOML file; ``None`` = the bundled engine
-``JsonOpt``               ``--json``           print one JSON object (:func:`emit_json`)
-``OutOpt``                ``--out PATH``       optional output file (check it: :func:`check_out`)
-``RpmOpt``                ``--rpm``            engine speed [rev/min], required
-``ThrottleOpt``           ``--throttle-dia-cm``  equivalent throttle diameter [cm] or ``None``
-``BmepOpt``               ``--bmep-kpa``       target BMEP [kPa] or ``None``
-``IclOpt`` / ``EclOpt``   ``--icl-atdc`` / ``--ecl-btdc``  cam centrelines [deg]; ``None``
-                                               = the engine's default
-``SparkOpt``              ``--spark-btdc``     text: a number of deg BTDC or ``mbt``
-``CmvOpt``                ``--cmv``            ``unblocked`` | ``blocked``
-``PAmbOpt`` / ``TAmbOpt``  ``--p-amb-kpa`` / ``--t-amb-k``  ambient state [kPa] / [K]
-``PhiOpt``                ``--phi``            fuel-air equivalence ratio [-]
-``SeedOpt``               ``--seed``           seed of random numbers (0 .. 2**32-1)
-========================  ===================  ================================================
+* ``EngineOpt`` — ``--engine PATH``: engine TOML file; ``None`` = the bundled engine.
+* ``JsonOpt`` — ``--json``: print one JSON object (with :func:`emit_json`).
+* ``OutOpt`` — ``--out PATH``: an optional output file (check it with :func:`check_out`).
+* ``RpmOpt`` — ``--rpm``: engine speed [rev/min], required.
+* ``ThrottleOpt`` — ``--throttle-dia-cm``: equivalent throttle diameter [cm], or ``None``.
+* ``BmepOpt`` — ``--bmep-kpa``: target BMEP [kPa], or ``None``.
+* ``IclOpt``, ``EclOpt`` — ``--icl-atdc``, ``--ecl-btdc``: cam centrelines [deg];
+  ``None`` = the engine's default.
+* ``SparkOpt`` — ``--spark-btdc``: text, a number of deg BTDC or ``mbt``
+  (:func:`spark_value`).
+* ``CmvOpt`` — ``--cmv``: ``unblocked`` | ``blocked``.
+* ``PAmbOpt``, ``TAmbOpt`` — ``--p-amb-kpa``, ``--t-amb-k``: ambient state [kPa], [K].
+* ``PhiOpt`` — ``--phi``: fuel-air equivalence ratio [-].
+* ``SeedOpt`` — ``--seed``: seed of the random numbers, 0 .. 2**32 - 1 (:func:`check_seed`).
 
 Helpers
 -------
 * :func:`operating_point` — the one builder of an operating point from those options: checks
   every range (speed, load, spark, ambient, φ) *before* the engine file is read or the engine
   built, then the cam positions against the engine; returns ``(spec, point)``.
-* :func:`load_spec` — read and validate ``--engine`` (an empty file or a folder is one line,
-  :func:`check_engine_file`).
+* :func:`load_spec` — read and validate ``--engine``; :func:`check_engine_file` first
+  refuses a folder, a device, an empty or a huge file in one line.
 * :func:`check_out` — check an output path before any work: extension, not a folder, not
   one of the inputs, a writable (possibly still missing) folder. Write it afterwards with
   :func:`enginecal.io.atomic_write` / :func:`enginecal.io.atomic_path`, so that a failed
