@@ -7,6 +7,7 @@ that names the field, shows the value and says what is allowed (issue 11 item 8)
 from __future__ import annotations
 
 import copy
+import os
 import time
 import tomllib
 from collections.abc import Callable
@@ -269,8 +270,27 @@ def test_nan_and_inf_written_in_toml(tmp_path) -> None:
     assert _file_error(p) == "geometry.compression_ratio: inf: must be a finite number"
 
 
+def test_odd_paths(tmp_path) -> None:
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)
+    assert _file_error(fifo) == f"{fifo}: not a regular file: an engine TOML file is needed"
+    assert _file_error(Path("a\x00b.toml")) == "a b.toml: cannot read: embedded null byte"
+    line = _file_error(tmp_path / ("x" * 5000))
+    assert line.endswith(": cannot read: File name too long") and len(line) < 300
+
+
+def test_integers_beyond_the_str_limit(raw, tmp_path) -> None:
+    p = _write(tmp_path, default_engine_text().replace("n_cylinders = 4\n",
+                                                       "n_cylinders = " + "9" * 5000 + "\n"))
+    assert _file_error(p).startswith(f"{p}: invalid TOML: Exceeds the limit (4300 digits)")
+    raw["geometry"]["n_cylinders"] = 10**5000
+    line = _one_error(raw, lambda d: None)
+    assert line == "geometry.n_cylinders: <integer of about 5000 digits>: must be >= 1 and <= 16"
+
+
 def test_deeply_nested_and_oversized_files(tmp_path) -> None:
     p = _write(tmp_path, "x = " + "[" * 100_000 + "]" * 100_000)
     assert _file_error(p) == f"{p}: invalid TOML: nested too deeply"
     p = _write(tmp_path, "# " + "x" * (5 * 1024 * 1024))
-    assert _file_error(p).endswith("bytes: an engine file must be at most 4194304 bytes")
+    size = 5 * 1024 * 1024 + 2
+    assert _file_error(p) == f"{p}: {size} bytes: an engine file must be at most 4194304 bytes"

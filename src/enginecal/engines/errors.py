@@ -115,7 +115,10 @@ def value_text(value: Any, max_len: int = 72) -> str:
         value = value[: 4 * max_len]  # repr of the head only (a 100 kB name stays cheap)
         text = repr(value)[: max_len - 3] + "..."
     else:
-        text = repr(value)
+        try:
+            text = repr(value)
+        except ValueError:  # an int beyond Python's 4300-digit str limit
+            text = f"<integer of about {value.bit_length() * 0.30103:.0f} digits>"
     if len(text) > max_len:
         text = text[: max_len - 3] + "..."
     return _clean(text)

@@ -16,6 +16,7 @@ enginecal.engines.errors.EngineSpecError: name: '': must be a non-empty string
 from __future__ import annotations
 
 import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from importlib import resources
@@ -75,11 +76,22 @@ def default_engine_text() -> str:
     )
 
 
+def _label(path: str | os.PathLike[str]) -> str:
+    """The file name as shown in messages (a very long path is shortened in the middle)."""
+    text = str(Path(path))
+    return text if len(text) <= 240 else text[:120] + "…" + text[-119:]
+
+
 def _read_text(p: Path) -> str:
-    label = str(p)
+    label = _label(p)
     try:
-        size = p.stat().st_size
-        if p.is_file() and size > MAX_ENGINE_FILE_BYTES:
+        st = p.stat()
+        size = st.st_size
+        if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):  # a FIFO would block
+            raise EngineSpecError(
+                [f"{label}: not a regular file: an engine TOML file is needed"], path=p
+            )
+        if stat.S_ISREG(st.st_mode) and size > MAX_ENGINE_FILE_BYTES:
             raise EngineSpecError(
                 [
                     f"{label}: {size} bytes: an engine file must be at most "
@@ -88,12 +100,16 @@ def _read_text(p: Path) -> str:
                 path=p,
             )
         return p.read_bytes().decode("utf-8")
+    except EngineSpecError:
+        raise
     except FileNotFoundError:
         raise EngineSpecError([f"{label}: file not found"], path=p) from None
     except UnicodeDecodeError:
         raise EngineSpecError([f"{label}: not UTF-8 text (TOML must be UTF-8)"], path=p) from None
     except OSError as exc:
         raise EngineSpecError([f"{label}: cannot read: {exc.strerror or exc}"], path=p) from None
+    except ValueError as exc:  # an embedded NUL character in the path
+        raise EngineSpecError([f"{label}: cannot read: {exc}"], path=p) from None
 
 
 def load_engine(path: str | os.PathLike[str] | None = None) -> EngineSpec:
@@ -120,7 +136,7 @@ def load_engine(path: str | os.PathLike[str] | None = None) -> EngineSpec:
         label = f"<bundled {DEFAULT_ENGINE_FILE}>"
         text = default_engine_text()
     else:
-        label = str(Path(path))
+        label = _label(path)
         text = _read_text(Path(path))
     if not text.strip():
         raise EngineSpecError(
@@ -135,6 +151,9 @@ def load_engine(path: str | os.PathLike[str] | None = None) -> EngineSpec:
         raise EngineSpecError([f"{label}: invalid TOML: {msg}"], path=path) from None
     except RecursionError:  # pathologically nested arrays/tables
         raise EngineSpecError([f"{label}: invalid TOML: nested too deeply"], path=path) from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        msg = str(exc).split(";")[0]
+        raise EngineSpecError([f"{label}: invalid TOML: {msg}"], path=path) from None
     try:
         return EngineSpec.model_validate(data)
     except ValidationError as err:
