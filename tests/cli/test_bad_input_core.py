@@ -235,6 +235,12 @@ OPTION_CASES = [
     ("stray-argument", [*SIM, *POINT, "extra"], r"^error: extra: unexpected argument"),
     ("json-with-value", [*SIM, *POINT, "--json=yes"], r"^error: --json: "),
     ("mistyped-command", ["simulat", *POINT], r"^error: simulat: no such command"),
+    ("100kB-option", [*SIM, *POINT, "--" + "x" * 100_000], r"^error: --xxx.*: no such option"),
+    ("unicode-option", [*SIM, "--rpм", "3000", "--throttle-dia-cm", "2"],
+     r"^error: --rpм: no such option"),
+    ("100kB-rpm", [*SIM, "--rpm", "9" * 100_000, "--throttle-dia-cm", "2"], r"^error: "),
+    ("rpm-1e400", [*SIM, "--rpm", "1e400", "--throttle-dia-cm", "2"], r"^error: rpm: inf"),
+    ("icl-1e400", [*SIM, *POINT, "--icl-atdc", "-1e400"], r"^error: icl_atdc: -inf"),
     # testcell: the same point options, plus cycles, seed
     ("cell-rpm-high", ["testcell", "--rpm", "9000", "--throttle-dia-cm", "2"], r"^error: rpm: "),
     ("cell-spark", [*CELL, *POINT, "--spark-btdc", "99"], r"^error: spark_btdc: "),

@@ -25,6 +25,8 @@ ALL_COMMANDS = _command_paths()
 
 # commands owned with this test: each has an example and its units in the help
 CORE_HELP = {
+    (): ["Example", "[rev/min]", "enginecal simulate --rpm"],
+    ("engine",): ["Example", "enginecal engine check"],
     ("engine", "show"): ["Example", "bore_mm [mm]", "enginecal engine show"],
     ("engine", "check"): ["Example", "enginecal engine check"],
     ("simulate",): ["Example", "Engine speed [rev/min], 500..7000", "[cm]", "Target BMEP [kPa]",

@@ -72,8 +72,7 @@ MAX_ERROR_CHARS = 1000
 """An ``error:`` line longer than this is cut (a huge value never floods the terminal)."""
 
 app = typer.Typer(
-    name="enginecal",
-    help="Simulate, sample, learn, calibrate and control a spark-ignition engine.",
+    name="enginecal",  # the help text is the docstring of _root below
     no_args_is_help=True,
     pretty_exceptions_show_locals=False,
     rich_markup_mode=None,  # help texts as written: "[rev/min]" is a unit, not console markup
@@ -98,7 +97,18 @@ def _root(
         ),
     ] = False,
 ) -> None:
-    """Simulate, sample, learn, calibrate and control a spark-ignition engine."""
+    """Simulate, sample, learn, calibrate and control a spark-ignition engine.
+
+    SI units inside; every option and output name carries its unit (--rpm [rev/min],
+    --bmep-kpa [kPa], --t-amb-k [K], torque_nm, ...). Bad input ends in one line
+    "error: <field>: <value>: <what is allowed>" and exit code 2.
+
+    \b
+    Examples:
+      enginecal engine show                      # the bundled 2.4 L I4 engine
+      enginecal simulate --rpm 3000 --throttle-dia-cm 2.0 --spark-btdc 30
+      enginecal simulate --help                  # every command has its own help
+    """
 
 
 for _stage in (engine, simulate, analyze, combustion, doe, surrogate, sensor, stability, demo):

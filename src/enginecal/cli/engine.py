@@ -19,7 +19,9 @@ __all__ = ["app", "engine_app", "read_engine_file"]
 
 app = typer.Typer()
 engine_app = typer.Typer(
-    help="Inspect and validate engine description files (TOML).", no_args_is_help=True
+    help="Inspect and validate engine description files (TOML).\n\n\b\nExamples:\n"
+         "  enginecal engine show --json\n  enginecal engine check my_engine.toml",
+    no_args_is_help=True,
 )
 app.add_typer(engine_app, name="engine")
 
