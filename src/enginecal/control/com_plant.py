@@ -17,7 +17,7 @@ from enginecal.control.com import N_U, N_X, N_Y, OUTPUTS, P_INERTIA, _step_many
 from enginecal.errors import bad
 from enginecal.sim.transient import Commands, Dynamometer, TorqueLoad, VehicleLoad
 
-__all__ = ["ComPlant"]
+__all__ = ["ComPlant", "com_feedforward"]
 
 
 class ComPlant:
@@ -163,3 +163,34 @@ class ComPlant:
             row["vehicle_speed_kmh"] = self.load.vehicle_speed_m_per_s(self.rpm,
                                                                        self.sections) * 3.6
         return row
+
+
+def com_feedforward(com, tol_deg: float = 1e-3):
+    """Open-loop feed-forward for torque-demand segments: each cycle, the throttle angle at
+    which the COM's steady torque at the plant's current speed, cam and spark commands equals
+    the demand (bounded 2..80°; the nearest bound when the demand is out of reach).
+
+    Returns ``controller(plant, demand_nm, segment) -> {"throttle_deg": angle}`` for
+    :func:`enginecal.control.scenario.run_scenario` — the static inverse of the COM, not a
+    feedback controller (chapter 7's NMPC is built on the same model).
+    """
+    from scipy.optimize import brentq
+
+    def torque_at(rpm, thr, c):
+        x = com.steady_state(rpm, thr, c.icl_atdc, c.ecl_btdc, c.spark_btdc, c.cmv)
+        _x, y = com.step(x, [thr, c.icl_atdc, c.ecl_btdc, c.spark_btdc, c.cmv, 0.0, rpm])
+        return float(y[0])
+
+    def controller(plant, demand_nm, segment):
+        rpm = min(max(plant.rpm, 1000.0), 4500.0)
+        c = plant.command
+        lo, hi = 2.0, 80.0
+        t_lo, t_hi = torque_at(rpm, lo, c) - demand_nm, torque_at(rpm, hi, c) - demand_nm
+        if t_lo >= 0.0:
+            return {"throttle_deg": lo}
+        if t_hi <= 0.0:
+            return {"throttle_deg": hi}
+        return {"throttle_deg": float(brentq(lambda a: torque_at(rpm, a, c) - demand_nm, lo, hi,
+                                             xtol=tol_deg))}
+
+    return controller
