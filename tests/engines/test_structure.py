@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import pytest
 
@@ -106,3 +107,27 @@ def test_converted_handles_tuples_none_and_several_sources() -> None:
 def test_plausible_ranges_do_not_enter_the_spec_hash() -> None:
     spec = load_engine()
     assert spec.spec_hash() == "803374f558f13dd0936e1ece3f1342fdfc5f92a90438424761468c16f6c05914"
+
+
+def test_a_section_added_with_defaults_keeps_the_spec_hash() -> None:
+    """How new sections (e.g. the transient ones) join EngineSpec without invalidating data."""
+    from pydantic import Field
+
+    from enginecal.engines import EngineSpec, default_engine_text
+
+    class Extra(SourcedSection):
+        inertia_kg_m2: float = spec_field("inertia", "kg m²", gt=0, default=0.15)
+
+    class Bigger(EngineSpec):
+        extra: Extra = Field(default_factory=Extra)
+        _hash_if_not_default: ClassVar[tuple[str, ...]] = ("extra",)
+
+    import tomllib
+
+    raw = tomllib.loads(default_engine_text())
+    base = load_engine().spec_hash()
+    assert Bigger.model_validate(raw).spec_hash() == base
+    raw["extra"] = {"inertia_kg_m2": 0.15}
+    assert Bigger.model_validate(raw).spec_hash() == base  # written out, still the default
+    raw["extra"] = {"inertia_kg_m2": 0.2}
+    assert Bigger.model_validate(raw).spec_hash() != base

@@ -166,11 +166,15 @@ class converted(property):
         self.__doc__ = text  # a property subclass keeps its class docstring otherwise
 
 
-def canonical_json(model: BaseModel) -> str:
-    """Canonical JSON of a validated model (sorted keys, no spaces): the spec-hash input."""
-    return json.dumps(
-        model.model_dump(mode="json"), sort_keys=True, separators=(",", ":"), ensure_ascii=False
-    )
+def canonical_json(model: BaseModel, omit: Sequence[str] = ()) -> str:
+    """Canonical JSON of a validated model (sorted keys, no spaces): the spec-hash input.
+
+    ``omit`` names top-level fields left out of the text.
+    """
+    data = model.model_dump(mode="json")
+    for name in omit:
+        data.pop(name, None)
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
 
 
 def interp(x: float, xp: Sequence[float], fp: Sequence[float]) -> float:

@@ -1219,9 +1219,23 @@ class EngineSpec(Section):
             )
         return issues
 
+    _hash_if_not_default: ClassVar[tuple[str, ...]] = ()
+    """Top-level sections added after data were stamped with spec hashes (e.g. the transient
+    ``[actuators]``, ``[driveline]``, ``[vehicle]``): while such a section equals its default it
+    is left out of :meth:`spec_hash`, so adding it keeps every existing hash."""
+
     def spec_hash(self) -> str:
-        """sha256 (hex) of the canonical JSON of the validated model (provenance key)."""
-        return hashlib.sha256(canonical_json(self).encode("utf-8")).hexdigest()
+        """sha256 (hex) of the canonical JSON of the validated model (provenance key).
+
+        Sections named in ``_hash_if_not_default`` count only when they differ from their
+        default.
+        """
+        fields = type(self).model_fields
+        omit = [
+            name for name in self._hash_if_not_default
+            if getattr(self, name) == fields[name].get_default(call_default_factory=True)
+        ]
+        return hashlib.sha256(canonical_json(self, omit).encode("utf-8")).hexdigest()
 
     def updated(self, changes: Mapping[str, Any]) -> EngineSpec:
         """A new validated spec with dotted-path changes, e.g. ``{"geometry.bore_mm": 90.0}``.
