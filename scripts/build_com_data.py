@@ -1,0 +1,68 @@
+"""Rebuild the bundled control-oriented model of the default engine (issue 13).
+
+1. steady high-fidelity runs on a 240-point Latin hypercube (speed, throttle, cams, spark, CMV)
+   → ``src/enginecal/control/data/com_runs.parquet`` (``--reuse`` keeps an existing file);
+2. the COM fitted to them → ``src/enginecal/control/data/com_default.json``;
+3. its validation against the high-fidelity transient engine on the chapter 6 step scenarios
+   → ``src/enginecal/control/data/com_validation.json``.
+
+    python scripts/build_com_data.py [--n 240] [--seed 0] [--reuse] [--no-validate]
+
+About 20–40 min on 2 shared cores (steps 1 and 3; step 2 takes seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from enginecal.control.com_data import collect_com_data
+from enginecal.control.com_fit import fit_com
+from enginecal.control.com_validate import validate_com
+from enginecal.engines.spec import load_engine
+from enginecal.io import read_table, write_json, write_table
+
+DATA = Path(__file__).resolve().parents[1] / "src" / "enginecal" / "control" / "data"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=240)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reuse", action="store_true", help="keep an existing com_runs.parquet")
+    ap.add_argument("--no-validate", action="store_true")
+    args = ap.parse_args()
+    spec = load_engine()
+    runs = DATA / "com_runs.parquet"
+    t0 = time.perf_counter()
+    if args.reuse and runs.exists():
+        cols = read_table(runs)
+    else:
+        def progress(i, n, row):
+            if i % 20 == 0:
+                print(f"  run {i + 1}/{n}  {time.perf_counter() - t0:.0f} s", flush=True)
+
+        cols = collect_com_data(spec, n=args.n, seed=args.seed, progress=progress)
+        write_table(runs, cols, metadata={"plan": "com", "n": str(args.n),
+                                          "seed": str(args.seed)})
+    print(f"data: {len(cols['rpm'])} runs ({time.perf_counter() - t0:.0f} s)", flush=True)
+    com = fit_com(spec, cols, seed=args.seed)
+    com.save(DATA / "com_default.json")
+    print("networks:", {k: round(v["rel_rmse"], 4) for k, v in com.info["networks"].items()},
+          "throttle rel rms:", round(com.info["throttle_fit"]["rel_rms"], 4), flush=True)
+    if args.no_validate:
+        return
+    rep = validate_com(com, spec, progress=lambda name, r: print(
+        f"  {name}: steady torque errors "
+        f"{[round(s['torque_error_pct'], 2) for s in r['steady']]} %, MAP response time "
+        f"ratio {[round(x, 2) for x in r['map_response_time_ratio']]}", flush=True))
+    write_json(DATA / "com_validation.json", rep, format="enginecal.control.com_validation",
+               version=1)
+    print(f"max steady torque error {rep['max_steady_torque_error_pct']:.2f} %, "
+          f"max steady MAP error {rep['max_steady_map_error_pct']:.2f} %; "
+          f"tau_MAP vs rpm {[round(t['tau_map_s'], 4) for t in rep['manifold_time_constant']]}")
+
+
+if __name__ == "__main__":
+    main()
