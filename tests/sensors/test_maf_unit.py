@@ -110,11 +110,17 @@ def test_figures_are_written(sensor, tmp_path):
 def test_version_1_sensor_files_still_load(sensor, tmp_path):
     """Sensor files of earlier enginecal (version 1: flat layout, networks of version 1)."""
     import json
-    import sys
-    from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).parents[1] / "surrogate"))
-    from test_surrogate import _as_version_1
+    def _as_version_1(d: dict) -> dict:  # a network in the flat layout of version 1
+        s = d["state"]
+        return {"format": d["format"], "version": 1, "structure": s["structure"],
+                "hidden": d["params"]["hidden"], "inputs": s["inputs"], "output": s["output"],
+                "categories": s["categories"], "x_lo": s["x_lo"], "x_hi": s["x_hi"],
+                "y_lo": s["y_lo"], "y_hi": s["y_hi"], "weights": s["weights"],
+                "train_rmse": s["train_rmse"],
+                "params": {k: v for k, v in d["params"].items()
+                           if k not in ("inputs", "output")},
+                "domain": s["domain"], "extra": s["extra"]}
 
     d = json.loads(sensor.save(tmp_path / "v2.json").read_text())
     st, pa = d["state"], d["params"]
