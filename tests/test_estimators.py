@@ -140,8 +140,8 @@ class Case:
 
 CASES = [
     Case("mlp", _mlp, _mlp_table),
-    Case("maf_sensor", _maf, _maf_table, min_in_domain=0.85),
-    Case("burn_sensor", _burn, _burn_table, min_in_domain=0.85),
+    Case("maf_sensor", _maf, _maf_table, min_in_domain=0.97),
+    Case("burn_sensor", _burn, _burn_table, min_in_domain=0.97),
     # the lead adds: Case("cov", _cov, _cov_table),
 ]
 
