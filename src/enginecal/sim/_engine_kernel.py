@@ -126,7 +126,7 @@ def _cylinder_updates(theta_deg, dt_s, par, gas, cyl_i, cyl_f, kk, acc, th_tab, 
         r, cv = _r_cv(gas, y)
         t = vol[j, 1] / (m * cv)
         p = m * r * t / v
-        # Woschni with the gas-exchange constant (physics.md §6.1), area-weighted wall T
+        # Woschni with the gas-exchange constant (docs/physics.md §6.1), area-weighted wall T
         h = woschni_coefficient_w_per_m2_k(p, t, par[E_BORE], par[E_WO_C2GE] * sp,
                                            par[E_WO_C1], par[E_WO_TEXP])
         x_p = piston_displacement_m(th, par[E_STROKE], par[E_ROD])

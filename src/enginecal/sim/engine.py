@@ -17,7 +17,7 @@ EVO state re-opens it. Fuel is premixed with the fresh charge (port injection, f
 the fresh charge in the pipes is the fuel–air mixture at φ), a simplification that puts the
 fuel mass on the air path from the air box on.
 
-Outputs: the SYSTEM.md §6.1 keys (:data:`enginecal.sim.operating_point.OUTPUT_KEYS`).
+Outputs: the docs/design.md §6.1 keys (:data:`enginecal.sim.operating_point.OUTPUT_KEYS`).
 """
 
 from __future__ import annotations

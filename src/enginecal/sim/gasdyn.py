@@ -15,7 +15,7 @@ e = c_v T (sensible, zero at 0 K, no reactions), h = c_p T.
 
 Pipes (finite volume)
 ---------------------
-Quasi-1-D Euler equations with area change, wall friction and wall heat transfer (physics.md
+Quasi-1-D Euler equations with area change, wall friction and wall heat transfer (docs/physics.md
 §9.1). Conserved per unit volume ``q[i] = (ρ, ρu, E = ρ(e + u²/2), ρY)``, cell volume V_i (exact
 frustum of the linear diameter taper), face areas A_f. Per step Δt:
 
@@ -59,7 +59,7 @@ also be sonic or see a supersonic cell); the other side is a quasi-steady relati
 ``BC_PIPE_VOLUME_ORIFICE`` (4)
     pipe end ↔ volume through effective areas ``bc_cda_in[c]`` (flow into the volume) and
     ``bc_cda_out[c]`` (flow out of the volume) that the caller may change every step (valves,
-    throttle). Quasi-steady compressible nozzle (physics.md §1.3, choked or not) from the
+    throttle). Quasi-steady compressible nozzle (docs/physics.md §1.3, choked or not) from the
     upstream stagnation state to the downstream static pressure: for outflow from the pipe
     the upstream stagnation state is the face state's (p0, T0) (isentropic from the end cell's
     wave), for inflow it is the volume's (p, T); the throat area is min(C_D A, A_face); the
@@ -77,7 +77,7 @@ also be sonic or see a supersonic cell); the other side is a quasi-steady relati
 ``BC_JUNCTION`` (7)
     one branch of a constant-pressure junction of N pipe ends (the 4-into-1). All branch faces
     share one static pressure p_J (a common sound speed level, as OpenWAM's `TCCRamificacion`
-    (physics.md §9.3)), found so that the branch mass fluxes sum to zero; each branch's face
+    (docs/physics.md §9.3)), found so that the branch mass fluxes sum to zero; each branch's face
     state follows from its wave curve at p_J; branches flowing into the junction mix (mass,
     energy, Y) and the mixture leaves through the other branches with the mixed stagnation
     enthalpy and Y. Mass is rescaled to sum to exactly zero, so mass, energy and burned mass
@@ -157,7 +157,7 @@ BC_VOLUME_VOLUME = 5
 BC_PIPE_PIPE = 6
 BC_JUNCTION = 7
 
-#: Heat-transfer kinds of a pipe (physics.md §9.1 table; OpenWAM
+#: Heat-transfer kinds of a pipe (docs/physics.md §9.1 table; OpenWAM
 #: `CalculaCoeficientePeliculaInterior`).
 HEAT_NONE = 0
 HEAT_INTAKE = 1  # Nu = 0.0694 Re^0.75 (Depcik–Assanis), intake pipe / port
@@ -170,7 +170,7 @@ HEAT_KINDS = {
     "exhaust_pipe": HEAT_EXHAUST_PIPE,
 }
 
-#: Prandtl number of the pipe gas (physics.md §9.1, OpenWAM k = μ c_p / 0.709) [-].
+#: Prandtl number of the pipe gas (docs/physics.md §9.1, OpenWAM k = μ c_p / 0.709) [-].
 PRANDTL = 0.709
 #: Reynolds number below which the Fanning factor is laminar, f = 16/Re [-].
 RE_LAMINAR = 2000.0
@@ -300,10 +300,10 @@ def fanning_friction_factor(re, rel_roughness):
     """Fanning friction factor f [-] of a pipe: 16/Re laminar, Swamee–Jain turbulent.
 
     re: Reynolds number ρ|u|D/μ [-]; rel_roughness: ε/D [-]. Laminar (Re < 2000): f = 16/Re,
-    the Fanning value (OpenWAM's `TTubo::Colebrook` uses 32/Re, which physics.md §9.1 flags:
+    the Fanning value (OpenWAM's `TTubo::Colebrook` uses 32/Re, which docs/physics.md §9.1 flags:
     32/Re is twice the Fanning and half the Darcy laminar factor). Turbulent (Re ≥ 2000): the
     Swamee–Jain explicit Colebrook form written as a Fanning factor,
-    f = 0.0625/[log10(ε/(3.7D) + 5.74/Re^0.9)]² (physics.md §9.1, [S7]). Re ≤ 0 returns 0.
+    f = 0.0625/[log10(ε/(3.7D) + 5.74/Re^0.9)]² (docs/physics.md §9.1, [S7]). Re ≤ 0 returns 0.
     The wall shear stress is τ_w = f ρu²/2, the pressure gradient of steady flow
     dp/dx = −2 f ρ u|u|/D.
 
@@ -331,7 +331,7 @@ def _nusselt(kind, re, ln_re, ln_mu_ratio):
 
 @njit(cache=True)
 def pipe_nusselt(kind, re, mu_ratio):
-    """Nusselt number of pipe wall heat transfer [-] (physics.md §9.1 table, OpenWAM [S7]).
+    """Nusselt number of pipe wall heat transfer [-] (docs/physics.md §9.1 table, OpenWAM [S7]).
 
     kind: HEAT_INTAKE (1) Nu = 0.0694 Re^0.75; HEAT_EXHAUST_PORT (2) Nu = 0.1 Re^0.8 Pr
     (μ/μ_w)^0.14 with Pr = 0.709; HEAT_EXHAUST_PIPE (3) Nu = 1.6 Re^0.4 (times C_turb, applied by
@@ -476,7 +476,7 @@ def _nozzle_s(p_d, pf, tf, t0, g):
 
 @njit(cache=True)
 def _nozzle_flow(a_t, p_d, pf, tf, t0, g, r):
-    """Isentropic nozzle mass flow [kg/s] (physics.md §1.3) from a gas at static pressure pf
+    """Isentropic nozzle mass flow [kg/s] (docs/physics.md §1.3) from a gas at static pressure pf
     [Pa], static temperature tf [K] and stagnation temperature t0 [K] (pf = p0, tf = t0 for a
     reservoir) through the throat area a_t [m²] to the static pressure p_d [Pa].
 

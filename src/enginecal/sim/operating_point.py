@@ -1,4 +1,5 @@
-"""Operating-point inputs (validated) and the output keys of one converged point (SYSTEM.md §6.1).
+"""Operating-point inputs (validated) and the output keys of one converged point
+(docs/design.md §6.1).
 
 Every request crosses :class:`OperatingPoint` (pydantic): speed, throttle (equivalent
 diameter) or target BMEP, cams, spark (a number or "mbt"), CMV, ambient state and φ. The cam
@@ -43,7 +44,7 @@ OUTPUT_KEYS: tuple[str, ...] = (
     "cycles",
     "wall_time_s",
 )
-"""JSON keys of a converged operating point, exactly as SYSTEM.md §6.1 lists them."""
+"""JSON keys of a converged operating point, exactly as docs/design.md §6.1 lists them."""
 
 RPM_RANGE = (500.0, 7000.0)
 THROTTLE_DIA_CM_RANGE = (0.3, 4.2)
