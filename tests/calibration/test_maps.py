@@ -137,3 +137,22 @@ def test_parse_axis_and_bad_arguments():
         calibrate(synthetic_models(), [1000.0], [100.0], w_ratio="x")
     with pytest.raises(EnginecalError, match=r"^cov_limit_pct: "):
         calibrate(synthetic_models(), [1000.0], [100.0], cov_limit_pct=-1.0)
+
+
+def test_fixed_cam_reference_is_never_better_than_the_optimum():
+    from enginecal.calibration import CalibrationModels  # noqa: F401  (API re-export check)
+    from enginecal.calibration.optimize import fixed_cam_bsfc
+
+    m = synthetic_models()
+    bsfc, spark = fixed_cam_bsfc(m, 2000, 200, 115.0, 111.0, bounds=BOUNDS)
+    sp = np.linspace(0, 50, 2001)
+    X = np.column_stack([np.full(sp.size, 115.0), np.full(sp.size, 111.0), sp])
+    dense = m.evaluate(2000, 200, X, "unblocked").bsfc_g_per_kwh
+    assert bsfc <= dense.min() + 1e-6 and abs(spark - sp[np.argmin(dense)]) < 0.1
+    res = calibrate(m, [1000.0, 2000.0, 3000.0], [100.0, 300.0], bounds=BOUNDS,
+                    objective="fuel", limits=None, fixed_cams=(115.0, 111.0), n_candidates=64,
+                    n_starts=2)
+    t = res.table
+    assert np.all(t["bsfc_gain_vs_fixed_cam_pct"] >= -1e-3)
+    assert np.mean(t["bsfc_gain_vs_fixed_cam_pct"]) > 0.1
+    assert res.summary()["objectives"]["fuel"]["gain_vs_fixed_cam_pct_mean"] > 0.1

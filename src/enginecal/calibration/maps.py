@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from enginecal.calibration.optimize import CellResult, optimise_cell
+from enginecal.calibration.optimize import CellResult, fixed_cam_bsfc, optimise_cell
 from enginecal.calibration.problem import Bounds, CalibrationModels
 from enginecal.calibration.smooth import RateLimits, smooth_maps
 from enginecal.errors import bad
@@ -49,10 +49,12 @@ MAP_COLUMNS: tuple[str, ...] = (
     "rpm", "bmep_kpa", "objective", "cmv", "icl_atdc", "ecl_btdc", "spark_btdc",
     "bsfc_g_per_kwh", "cov_imep_pct", "map_kpa", "in_domain")
 """The columns every maps table has (more follow: burn_10_90_deg, bsfc_unsmoothed_g_per_kwh,
-smoothing_cost_pct, cov_ok, sqp_iterations, solve_s)."""
+smoothing_cost_pct, cov_ok, sqp_iterations, solve_s and, with ``fixed_cams``,
+bsfc_fixed_cam_g_per_kwh and bsfc_gain_vs_fixed_cam_pct = 100·(1 − bsfc / bsfc_fixed))."""
 
 EXTRA_COLUMNS: tuple[str, ...] = ("burn_10_90_deg", "bsfc_unsmoothed_g_per_kwh",
-                                  "smoothing_cost_pct", "cov_ok", "sqp_iterations", "solve_s")
+                                  "smoothing_cost_pct", "cov_ok", "sqp_iterations", "solve_s",
+                                  "bsfc_fixed_cam_g_per_kwh", "bsfc_gain_vs_fixed_cam_pct")
 
 DEFAULT_LIMITS = RateLimits()
 """The default rate limits of :func:`calibrate`."""
@@ -146,8 +148,18 @@ class CalibrationResult:
                 "mean_bsfc_g_per_kwh": _mean(t["bsfc_g_per_kwh"][ok]),
                 "smoothing_cost_pct_mean": _mean(t["smoothing_cost_pct"][ok]),
                 "smoothing_cost_pct_max": _max(t["smoothing_cost_pct"][ok]),
+                "gain_vs_fixed_cam_pct_mean": _mean(t["bsfc_gain_vs_fixed_cam_pct"][ok]),
+                "gain_vs_fixed_cam_pct_max": _max(t["bsfc_gain_vs_fixed_cam_pct"][ok]),
             }
         out["objectives"] = per
+        if len(per) == 2:  # bsfc cost of the stability objective per cell (Fig. 5-16 b)
+            f = {(r, b): v for r, b, v, o in zip(t["rpm"], t["bmep_kpa"], t["bsfc_g_per_kwh"],
+                                                 t["objective"], strict=True) if o == "fuel"}
+            cost = np.array([100.0 * (v / f[(r, b)] - 1.0) for r, b, v, o in zip(
+                t["rpm"], t["bmep_kpa"], t["bsfc_g_per_kwh"], t["objective"], strict=True)
+                if o == "fuel+stability" and (r, b) in f])
+            out["stability_cost_pct_mean"] = _mean(cost)
+            out["stability_cost_pct_max"] = _max(cost)
         return out
 
     def write(self, out_dir: str | os.PathLike[str], *, figures: bool = True) -> dict[str, Path]:
@@ -215,6 +227,7 @@ def calibrate(models: CalibrationModels, rpm: Sequence[float], bmep_kpa: Sequenc
               stability: str = "weighted", full_load: Any = None,
               limits: RateLimits | None = DEFAULT_LIMITS, n_candidates: int = 256,
               n_starts: int = 3, seed: int = 0,
+              fixed_cams: tuple[float, float] | None = None,
               progress: Callable[[int, int], None] | None = None) -> CalibrationResult:
     """Optimal CMV, ICL, ECL and spark maps (see the module docstring).
 
@@ -237,6 +250,9 @@ def calibrate(models: CalibrationModels, rpm: Sequence[float], bmep_kpa: Sequenc
         speeds outside the given curve too). None: cells are judged by the networks' domain.
     limits : RateLimits or None
         Rate limits of the smoothing; None skips smoothing.
+    fixed_cams : (icl_atdc, ecl_btdc), optional
+        Cams of the fixed-cam reference engine (Fig. 5-16 a; e.g. the spec's defaults): its
+        bsfc at the bsfc-best spark, unblocked CMV, is added per cell.
     """
     t_start = time.perf_counter()
     if objective not in ("fuel", "fuel+stability", "both"):
@@ -382,6 +398,17 @@ def calibrate(models: CalibrationModels, rpm: Sequence[float], bmep_kpa: Sequenc
             cols["cov_ok"].append(bool(vals[1] <= cov_limit_pct * (1 + 1e-6)))
             cols["sqp_iterations"].append(int(r.sqp_iterations))
             cols["solve_s"].append(float(r.seconds))
+    if fixed_cams is not None:
+        ref = {c: fixed_cam_bsfc(models, c[0], c[1], float(fixed_cams[0]),
+                                 float(fixed_cams[1]), "unblocked", bounds)[0] for c in cells}
+        for r_, b_, bs in zip(cols["rpm"], cols["bmep_kpa"], cols["bsfc_g_per_kwh"],
+                              strict=True):
+            f = ref[(r_, b_)]
+            cols["bsfc_fixed_cam_g_per_kwh"].append(f)
+            cols["bsfc_gain_vs_fixed_cam_pct"].append(100.0 * (1.0 - bs / f))
+    else:
+        cols["bsfc_fixed_cam_g_per_kwh"] = [np.nan] * len(cols["rpm"])
+        cols["bsfc_gain_vs_fixed_cam_pct"] = [np.nan] * len(cols["rpm"])
     table = {k: np.asarray(v, dtype=object if k in ("objective", "cmv") else None)
              for k, v in cols.items()}
     table["in_domain"] = table["in_domain"].astype(bool)

@@ -33,7 +33,7 @@ from threadpoolctl import threadpool_limits
 from enginecal.calibration.problem import Bounds, CalibrationModels
 from enginecal.errors import bad
 
-__all__ = ["CellResult", "grid_search_cell", "optimise_cell"]
+__all__ = ["CellResult", "fixed_cam_bsfc", "grid_search_cell", "optimise_cell"]
 
 MODES = ("fuel", "constrained", "weighted")
 
@@ -255,3 +255,35 @@ def grid_search_cell(models: CalibrationModels, rpm: float, bmep_kpa: float, cmv
                                               w_ratio, cov_limit_pct)[k]), found,
                       cov_ok=bool(ev.cov_imep_pct[k] <= cov_limit_pct),
                       n_evaluations=len(G), seconds=time.perf_counter() - t0)
+
+
+def fixed_cam_bsfc(models: CalibrationModels, rpm: float, bmep_kpa: float, icl_atdc: float,
+                   ecl_btdc: float, cmv: str = "unblocked", bounds: Bounds | None = None,
+                   n_grid: int = 101) -> tuple[float, float]:
+    """bsfc [g/kWh] of the fixed-cam engine (Fig. 5-16 a): cams held at ``icl_atdc`` /
+    ``ecl_btdc``, spark at the bsfc-best advance (MBT on the surrogate): a vectorised grid
+    over the spark bounds refined by a bounded scalar search. Returns ``(bsfc, spark)``;
+    NaN where no in-domain spark exists."""
+    from scipy.optimize import minimize_scalar
+
+    bounds = bounds or Bounds()
+    lo, hi = bounds.spark_btdc
+    s = np.linspace(lo, hi, n_grid)
+    X = np.column_stack([np.full(n_grid, icl_atdc), np.full(n_grid, ecl_btdc), s])
+    ev = models.evaluate(rpm, bmep_kpa, X, cmv)
+    f = np.where(ev.in_domain, ev.bsfc_g_per_kwh, np.inf)
+    k = int(np.argmin(f))
+    if not np.isfinite(f[k]):
+        return float("nan"), float("nan")
+    a, b = s[max(k - 1, 0)], s[min(k + 1, n_grid - 1)]
+
+    def bsfc(sp: float) -> float:
+        e = models.evaluate(rpm, bmep_kpa, np.array([[icl_atdc, ecl_btdc, sp]]), cmv)
+        return float(e.bsfc_g_per_kwh[0]) if e.in_domain[0] else np.inf
+
+    if b > a:
+        r = minimize_scalar(bsfc, bounds=(a, b), method="bounded",
+                            options={"xatol": 1e-4 * (hi - lo)})
+        if np.isfinite(r.fun) and r.fun < f[k]:
+            return float(r.fun), float(r.x)
+    return float(f[k]), float(s[k])

@@ -13,6 +13,7 @@ _TITLES = {
     "cmv": "CMV (1 = blocked)", "icl_atdc": "ICL [deg ATDC]", "ecl_btdc": "ECL [deg BTDC]",
     "spark_btdc": "spark [deg BTDC]", "bsfc_g_per_kwh": "bsfc [g/kWh]",
     "cov_imep_pct": "COV of IMEP [%]", "smoothing_cost_pct": "bsfc cost of smoothing [%]",
+    "bsfc_gain_vs_fixed_cam_pct": "bsfc gain over fixed cams [%]",
 }
 
 
@@ -50,6 +51,9 @@ def write_map_figures(table: dict, out_dir: str | Path, cov_limit_pct: float = 3
             if np.any(np.asarray(table["objective"]).astype(str) == o)]
     paths: dict[str, Path] = {}
     for col, title in _TITLES.items():
+        if col != "cmv" and not np.any(np.isfinite(np.asarray(table.get(col, [np.nan]),
+                                                             float))):
+            continue
         fig, axes = plt.subplots(1, len(objs), figsize=(5.2 * len(objs), 4.0), squeeze=False)
         for ax, obj in zip(axes[0], objs, strict=True):
             r, b, Z = grid_of(table, obj, col)

@@ -129,12 +129,18 @@ class AnalyticModel:
     def predict_gradient(self, X: Mapping[str, Any]) -> np.ndarray:
         self.n_calls += 1
         n = len(np.atleast_1d(X["rpm"]))
-        g = np.zeros((n, len(INPUTS)))
+        k = len(INPUTS) - 1  # the numeric inputs; one stacked call perturbs each in turn
         h = 1e-20
+        cols = {}
         for j, name in enumerate(INPUTS[:-1]):
-            cols = dict(X)
-            cols[name] = np.asarray(X[name], dtype=complex) + 1j * h
-            g[:, j] = np.imag(self._f(cols)) / h
+            v = np.tile(np.broadcast_to(np.asarray(X[name], dtype=float), (n,)), k)
+            c = v.astype(complex)
+            c[j * n:(j + 1) * n] += 1j * h
+            cols[name] = c
+        cols["cmv"] = np.tile(np.broadcast_to(np.asarray(X["cmv"]), (n,)), k)
+        d = np.imag(self._f(cols)) / h
+        g = np.zeros((n, len(INPUTS)))
+        g[:, :k] = d.reshape(k, n).T
         return g
 
     def in_domain(self, X: Mapping[str, Any]) -> np.ndarray:

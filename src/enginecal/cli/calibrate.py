@@ -147,6 +147,7 @@ def calibrate_cmd(
         models = syn.synthetic_models()
         bounds = Bounds(ecl_btdc=(91.0, 126.0))
         fl = syn.full_load_bmep_kpa
+        fixed = (115.0, 111.0)
     else:
         spec = _spec(engine)
         models = CalibrationModels.from_spec(
@@ -154,6 +155,8 @@ def calibrate_cmd(
             map=_load_network(map_model, "map", "--map-model"),
             burn=_load_network(burn_model, "burn", "--burn-model"), cov=_load_cov(cov_model))
         bounds = Bounds.from_spec(spec)
+        fixed = (float(spec.valves.intake.default_centreline),
+                 float(spec.valves.exhaust.default_centreline))
     if full_load is not None:
         from enginecal.io import read_table
 
@@ -161,7 +164,7 @@ def calibrate_cmd(
         fl = (t["rpm"], t["bmep_kpa"])
     res = calibrate(models, rpm_axis, bmep_axis, bounds=bounds, objective=objective,
                     w_ratio=ratio, cov_limit_pct=cov_limit_pct, stability=stability,
-                    full_load=fl, limits=limits, seed=seed)
+                    full_load=fl, limits=limits, seed=seed, fixed_cams=fixed)
     paths = res.write(out, figures=figures)
     summary = res.summary()
     summary["files"] = {k: str(v) for k, v in paths.items()}
