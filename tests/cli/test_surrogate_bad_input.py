@@ -229,3 +229,23 @@ def test_nan_weights_are_not_exported(files, tmp_path):
         assert "\n" not in str(e.value) and "non-finite" in str(e.value)
         assert not out.exists()
     assert not list(tmp_path.glob(".*tmp*"))
+
+
+def test_bad_npz_models(files, tmp_path):
+    res = run_cli(["train", "--data", files["data"], "--inputs", "a,b,cmv", "--output", "y",
+                   "--structure", "3-3-3-1", "--restarts", "1", "--epochs", "10", "--out",
+                   tmp_path / "m.npz"])
+    assert res.exit_code == 0, res.stderr
+    good = (tmp_path / "m.npz").read_bytes()
+    for name, content in (("truncated", good[: len(good) // 2]), ("zeros", b"\0" * 512),
+                          ("json_inside", files["model"].read_bytes())):
+        p = tmp_path / f"{name}.npz"
+        p.write_bytes(content)
+        assert_user_error(["predict", "--model", p, "--data", files["query"], "--out",
+                           tmp_path / "p.csv"], match="model")
+        assert_user_error(["model", "export-onnx", p, "--out", tmp_path / "m.onnx"],
+                          match="model")
+    assert not (tmp_path / "p.csv").exists() and not (tmp_path / "m.onnx").exists()
+    res = run_cli(["predict", "--model", tmp_path / "m.npz", "--data", files["query"], "--out",
+                   tmp_path / "p.csv"])
+    assert res.exit_code == 0, res.stderr
