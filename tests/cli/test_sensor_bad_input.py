@@ -113,6 +113,8 @@ def store(tmp_path):
     ["--restarts", "0"],
     ["--epochs", "0"],
     ["--start", "5", "--max-hidden", "2"],
+    ["--figures", "runs.parquet"],
+    ["--figures", "runs.parquet/sub"],
 ])
 def test_maf_build_bad_options_before_any_work(tmp_path, store, extra):
     snap = snapshot(tmp_path)

@@ -84,8 +84,10 @@ def maf_build(
     for s in store:
         check_input_file(s, "store")
     check_out(out, "out", inputs=list(store), suffixes=[".json"])
-    if figures is not None and figures.exists() and not figures.is_dir():
-        raise bad("figures", repr(str(figures)), "is a file: a folder is needed")
+    if figures is not None:
+        if figures.exists() and not figures.is_dir():
+            raise bad("figures", repr(str(figures)), "is a file: a folder is needed")
+        check_out(figures / "maf_fig3-12_air_flow_vs_speed.png", "figures")
     spec = load_spec(engine)
     runs, counts = read_runs(store, require=[*MAF_INPUTS, "p_amb_kpa", "air_flow_kg_per_h"])
     check_spec(counts, spec)
