@@ -81,6 +81,8 @@ def test_calibrate_with_model_files(mlp_nets, tmp_path):
                                                           r"bundled calibration model yet"),
     (["maps", "export", "missing.parquet", "--format", "dcm", "--out", "x.dcm"],
      r"^maps: 'missing.parquet': file not found"),
+    (["maps", "verify", "missing.parquet", "--cells", "0"], r"^--cells: 0: 1\.\.10000"),
+    (["maps", "verify", "missing.parquet"], r"^maps: 'missing.parquet': file not found"),
 ])
 def test_bad_input_is_one_line(args, msg, tmp_path):
     r = _run([*args, "--out", str(tmp_path / "o")] if args[0] == "calibrate" else args)

@@ -74,3 +74,29 @@ def test_feasible_optima_are_not_moved(models):
                    for r, b in zip(rpm, bmep, strict=True)])
     res = smooth_maps(models, rpm, bmep, cmv, X0, RateLimits(1.0, 1.0, 1.0, 1.0))
     assert np.allclose(res.x, X0, atol=1e-12) and np.allclose(res.cost_pct, 0.0, atol=1e-9)
+
+
+def test_a_cell_pushed_out_of_the_domain_is_pinned_at_its_optimum():
+    from enginecal.calibration.synthetic import synthetic_models
+
+    m = synthetic_models()
+    rpm, bmep = _grid(4, 3)
+    cmv = np.full(rpm.size, "unblocked", dtype=object)
+    X0 = np.array([optimise_cell(m, r, b, "unblocked", n_candidates=64, n_starts=2).x
+                   for r, b in zip(rpm, bmep, strict=True)])
+    lim = RateLimits(cam_deg_per_rpm=0.0004, cam_deg_per_kpa=0.002,
+                     spark_deg_per_rpm=0.0008, spark_deg_per_kpa=0.004)
+    free = smooth_maps(m, rpm, bmep, cmv, X0, lim)
+    move = np.abs(free.x - X0)
+    k, j = np.unravel_index(np.argmax(move[:, :2]), (rpm.size, 2))
+    assert move[k, j] > 0.2
+    name = ("icl_atdc", "ecl_btdc")[j]
+    w = 0.5 * move[k, j]
+    hole = {"rpm": (rpm[k] - 1, rpm[k] + 1), "bmep_kpa": (bmep[k] - 1, bmep[k] + 1),
+            name: (free.x[k, j] - w, free.x[k, j] + w)}
+    m2 = synthetic_models(hole=hole)
+    assert not m2.evaluate(rpm, bmep, free.x, cmv).in_domain[k]  # the free result is outside
+    res = smooth_maps(m2, rpm, bmep, cmv, X0, lim)
+    assert k in res.pinned and res.in_domain.all()
+    assert res.violation_after_deg <= 0.0
+    assert np.allclose(res.x[k], X0[k], atol=1e-6)

@@ -358,7 +358,8 @@ def calibrate(models: CalibrationModels, rpm: Sequence[float], bmep_kpa: Sequenc
             smooth_stats[obj] = {"seconds": sm.seconds, "iterations": sm.iterations,
                                  "violation_before_deg": sm.violation_before_deg,
                                  "violation_after_deg": sm.violation_after_deg,
-                                 "cells_out_of_domain": int(np.sum(~sm.in_domain))}
+                                 "cells_out_of_domain": int(np.sum(~sm.in_domain)),
+                                 "cells_pinned": len(sm.pinned)}
         else:
             sm = None
         k = 0

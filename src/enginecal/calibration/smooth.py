@@ -21,6 +21,11 @@ shortest-path distance over the limit graph, scipy ``csgraph``). Both envelopes 
 every limit by the triangle inequality, so their midpoint does, and a point that already
 satisfies them is left unchanged. The caps are shrunk by 1e-9 (relative) for the rounding, so
 the final maps satisfy every limit exactly.
+
+The validity domain is not differentiable; a cell that the smoothing moves out of the
+networks' domain is pinned at its (in-domain) per-cell optimum and the problem solved again
+with its neighbours adapting (at most three rounds; the cells still outside are reported and
+flagged ``in_domain = False``, and the exports mark them instead of writing their values).
 """
 
 from __future__ import annotations
@@ -167,6 +172,7 @@ class SmoothResult:
     iterations: int
     seconds: float
     stages: list[dict[str, Any]] = field(default_factory=list)
+    pinned: list[int] = field(default_factory=list)  # cells held at their per-cell optimum
 
 
 def smooth_maps(models: CalibrationModels, rpm: np.ndarray, bmep_kpa: np.ndarray,
@@ -222,27 +228,42 @@ def smooth_maps(models: CalibrationModels, rpm: np.ndarray, bmep_kpa: np.ndarray
             np.subtract.at(G, edges.b, gd)
         return f, (G * span).ravel()
 
-    z = ((X0 - lo) / span).clip(0.0, 1.0).ravel()
-    if (edges.a.size and viol0 > 0) or mode == "constrained":
-        for mu in mu_stages:
-            # one BLAS thread: threaded BLAS on these small vectors was measured ~10x slower
-            with threadpool_limits(limits=1, user_api="blas"):
-                res = minimize(objective, z, args=(mu,), jac=True, method="L-BFGS-B",
-                               bounds=[(0.0, 1.0)] * z.size,
-                               options={"maxiter": maxiter, "ftol": 1e-14, "gtol": 1e-10})
-            z = res.x
-            iters += int(res.nit)
-            Xs = lo + z.reshape(n, 3) * span
-            stages.append({"mu": mu, "nit": int(res.nit),
-                           "violation_deg": max_violation(Xs, edges)})
-    Xs = lo + z.reshape(n, 3) * span
-    Xs = enforce_limits(Xs, edges)
-    Xs = np.clip(Xs, lo, hi)  # a no-op for envelopes of in-bound points; kept as a guard
-    ev = models.evaluate(rpm, bmep, Xs, cmv)
+    z0 = ((X0 - lo) / span).clip(0.0, 1.0).ravel()
+    z = z0.copy()
+    pinned = np.zeros(n, dtype=bool)
+    rounds = 0
+    while True:
+        rounds += 1
+        if (edges.a.size and viol0 > 0) or mode == "constrained":
+            # a pinned cell (it left the validity domain in an earlier round) stays at its
+            # in-domain per-cell optimum; its neighbours adapt to it
+            box = [(float(v), float(v)) if pinned[i // 3] else (0.0, 1.0)
+                   for i, v in enumerate(z0)]
+            z = np.where(np.repeat(pinned, 3), z0, z)
+            for mu in mu_stages:
+                # one BLAS thread: threaded BLAS on these small vectors was measured ~10x slower
+                with threadpool_limits(limits=1, user_api="blas"):
+                    res = minimize(objective, z, args=(mu,), jac=True, method="L-BFGS-B",
+                                   bounds=box,
+                                   options={"maxiter": maxiter, "ftol": 1e-14, "gtol": 1e-10})
+                z = res.x
+                iters += int(res.nit)
+                Xs = lo + z.reshape(n, 3) * span
+                stages.append({"mu": mu, "nit": int(res.nit), "round": rounds,
+                               "violation_deg": max_violation(Xs, edges)})
+        Xs = lo + z.reshape(n, 3) * span
+        Xs = enforce_limits(Xs, edges)
+        Xs = np.clip(Xs, lo, hi)  # a no-op for envelopes of in-bound points; kept as a guard
+        ev = models.evaluate(rpm, bmep, Xs, cmv)
+        left = ~ev.in_domain & ev0.in_domain & ~pinned
+        if not left.any() or rounds >= 3:
+            break
+        pinned |= left
     cost = 100.0 * (ev.bsfc_g_per_kwh / bsfc0 - 1.0)
     return SmoothResult(x=Xs, bsfc_g_per_kwh=ev.bsfc_g_per_kwh, cov_imep_pct=ev.cov_imep_pct,
                         map_kpa=ev.map_kpa, burn_10_90_deg=ev.burn_10_90_deg,
                         in_domain=ev.in_domain, cost_pct=cost, violation_before_deg=viol0,
                         violation_after_deg=max_violation(Xs, edges), iterations=iters,
-                        seconds=time.perf_counter() - t0, stages=stages)
+                        seconds=time.perf_counter() - t0, stages=stages,
+                        pinned=np.flatnonzero(pinned).tolist())
 
