@@ -2,8 +2,9 @@
 
 Prints the throughput (runs per second) of an N-run MAF plan (Table 3-2, MBT spark) with 1 and
 2 local workers and the scaling factor (target ≥ 1.7× on 2 cores), the store's overhead per
-recorded row (target ≤ 2 ms), and the projected wall time of the dissertation's 2000-run
-campaign at the 2-worker rate.
+recorded row (target ≤ 2 ms), the worker processes' CPU time per run (a figure that a busy
+machine disturbs much less than the wall time), and the projected wall time of the
+dissertation's 2000-run campaign at the 2-worker rate.
 
     python benchmarks/bench_campaign.py [--n 200] [--json]
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -45,9 +47,13 @@ def main() -> None:
         tmp = Path(d)
         for workers in (1, 2):
             t0 = time.perf_counter()
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             status = run_campaign(plan, tmp / f"w{workers}.sqlite", spec, workers=workers,
                                   progress=False)
             wall = time.perf_counter() - t0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
+            out[f"worker_cpu_s_per_run_{workers}_workers"] = cpu / args.n
             out[f"runs_per_s_{workers}_workers"] = args.n / wall
             out[f"wall_s_{workers}_workers"] = wall
             out[f"failed_{workers}_workers"] = status["failed"]
@@ -60,7 +66,8 @@ def main() -> None:
     print(f"MAF plan, {args.n} runs (MBT spark), engine model built once per worker")
     for w in (1, 2):
         print(f"  {w} worker(s): {out[f'runs_per_s_{w}_workers']:.2f} runs/s "
-              f"({out[f'wall_s_{w}_workers']:.1f} s, {out[f'failed_{w}_workers']} failed)")
+              f"({out[f'wall_s_{w}_workers']:.1f} s, {out[f'failed_{w}_workers']} failed, "
+              f"{out[f'worker_cpu_s_per_run_{w}_workers']:.2f} CPU s per run)")
     print(f"  scaling 2/1: {out['scaling_2_over_1']:.2f}x (target >= 1.7x on 2 cores)")
     print(f"store overhead: {out['store_overhead_ms_per_row']:.2f} ms per row (target <= 2 ms)")
     print(f"projected 2000-run campaign with 2 workers: {out['projected_2000_runs_h']:.2f} h")
