@@ -37,6 +37,7 @@ Structure, for adding commands:
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import sqlite3
@@ -185,6 +186,13 @@ def usage_error_line(exc: typer.TyperException) -> str:
     return f"{message.rstrip('.')}; see {where}"
 
 
+@functools.cache
+def _command() -> Any:
+    """The click command tree of :data:`app`, built once per process (building it costs about
+    0.3 s, which every in-process call, e.g. of the tests, would pay again)."""
+    return typer.main.get_command(app)
+
+
 def _fail(lines: Sequence[str], code: int = USER_ERROR_EXIT_CODE) -> NoReturn:
     for line in lines:
         typer.echo(f"error: {one_line(line, MAX_ERROR_CHARS - len('error: '))}", err=True)
@@ -207,7 +215,7 @@ def main(argv: Sequence[str] | None = None) -> NoReturn:
     debug = bool(os.environ.get("ENGINECAL_TRACEBACK"))
     args = sys.argv[1:] if argv is None else [str(a) for a in argv]
     try:
-        code = app(args=args, prog_name="enginecal", standalone_mode=False)
+        code = _command().main(args=args, prog_name="enginecal", standalone_mode=False)
     except typer.TyperException as exc:  # usage errors and click's file errors
         if type(exc).__name__ == "NoArgsIsHelpError":
             typer.echo(exc.format_message())
