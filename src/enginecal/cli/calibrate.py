@@ -184,7 +184,11 @@ def calibrate_cmd(
     for obj, s in summary["objectives"].items():
         items += [(f"{obj}: blocked cells", s["blocked_cells"]),
                   (f"{obj}: mean bsfc [g/kWh]", s["mean_bsfc_g_per_kwh"]),
-                  (f"{obj}: max smoothing cost [%]", s["smoothing_cost_pct_max"])]
+                  (f"{obj}: max smoothing cost [%]", s["smoothing_cost_pct_max"]),
+                  (f"{obj}: mean gain over fixed cams [%]", s["gain_vs_fixed_cam_pct_mean"])]
+    if "stability_cost_pct_max" in summary:
+        items += [("bsfc cost of stability, mean [%]", summary["stability_cost_pct_mean"]),
+                  ("bsfc cost of stability, max [%]", summary["stability_cost_pct_max"])]
     kv_table("calibration", items)
     typer.echo(f"maps: {paths['maps']}")
 
