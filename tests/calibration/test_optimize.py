@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
@@ -75,3 +77,18 @@ def test_bad_mode_is_one_line(models):
 
     with pytest.raises(EnginecalError, match=r"^mode: 'best': one of"):
         optimise_cell(models, 1000, 100, "unblocked", mode="best")
+
+
+def test_networks_without_the_blocked_cmv_give_no_blocked_set_point():
+    from enginecal.calibration import CalibrationModels
+    from enginecal.calibration.synthetic import AnalyticModel, synthetic_cov
+
+    class UnblockedOnly(AnalyticModel):  # a model that lists the CMV levels it was fitted on
+        categories_: ClassVar[dict] = {"cmv": ["unblocked"]}
+
+    m = CalibrationModels(fuel=UnblockedOnly("fuel_flow_kg_per_h"), map=AnalyticModel(
+        "map_kpa"), burn=AnalyticModel("burn_10_90_deg"), cov=synthetic_cov(),
+        displacement_m3=2.4e-3)
+    assert m.knows_cmv("unblocked") and not m.knows_cmv("blocked")
+    r = optimise_cell(m, 2000, 200, "blocked", n_candidates=32, n_starts=1)
+    assert not r.found and not r.in_domain

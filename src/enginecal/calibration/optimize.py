@@ -136,7 +136,7 @@ def _optimise_cell(models, rpm, bmep_kpa, cmv, bounds, *, mode, w_ratio, cov_lim
     lo, hi = models.domain_bounds(bounds)
     span = np.where(hi > lo, hi - lo, 1.0)
     nan3 = np.full(3, np.nan)
-    if np.any(hi < lo):
+    if np.any(hi < lo) or not models.knows_cmv(cmv):
         return CellResult(rpm, bmep_kpa, cmv, nan3, np.nan, np.nan, np.nan, np.nan, np.nan,
                           False, seconds=time.perf_counter() - t0)
 

@@ -224,6 +224,14 @@ class ModelAdapter:
                 M[:, j] = np.asarray(c, dtype=float)
         return M
 
+    def knows(self, name: str, level: str) -> bool:
+        """False when ``name`` is a categorical input whose levels (``categories_``) lack
+        ``level`` (e.g. a network trained on unblocked-CMV data only)."""
+        cats = getattr(self.model, "categories_", None)
+        if name not in self.names or not isinstance(cats, Mapping) or name not in cats:
+            return True
+        return str(level) in [str(v) for v in cats[name]]
+
     def value(self, cols: Mapping[str, np.ndarray]) -> np.ndarray:
         """Model output per row."""
         return np.asarray(self.model.predict(self._table(cols)), dtype=float).reshape(-1)
@@ -427,6 +435,10 @@ class CalibrationModels:
     def adapters(self) -> tuple[ModelAdapter, ModelAdapter, ModelAdapter]:
         """The three networks as :class:`ModelAdapter`."""
         return self._fuel, self._map, self._burn
+
+    def knows_cmv(self, cmv: str) -> bool:
+        """Every network has seen the CMV position ``cmv`` in its training data."""
+        return all(ad.knows("cmv", cmv) for ad in self.adapters)
 
     def domain_bounds(self, bounds: Bounds) -> tuple[np.ndarray, np.ndarray]:
         """``bounds`` narrowed to the networks' training ranges where they expose them."""
