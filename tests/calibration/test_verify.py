@@ -46,3 +46,30 @@ def test_verify_runs_the_engine_at_the_set_point():
     assert 200.0 < c["bsfc_engine_g_per_kwh"] < 600.0
     assert c["bsfc_error_pct"] == pytest.approx(100 * (380.0 / c["bsfc_engine_g_per_kwh"] - 1))
     assert rep["bsfc_error_pct_mean_abs"] == pytest.approx(abs(c["bsfc_error_pct"]))
+
+
+def test_engine_search_finds_the_best_point_and_the_reference_gap():
+    from enginecal.calibration.synthetic import responses
+    from enginecal.calibration.verify import engine_search
+
+    calls = []
+
+    def fake_engine(p):  # the analytic stand-in in place of the simulation
+        calls.append(p)
+        if p["spark_btdc"] == 0.0:
+            raise RuntimeError("did not settle")
+        r = responses({k: np.asarray(p[k]) for k in ("rpm", "bmep_kpa", "icl_atdc", "ecl_btdc",
+                                                    "spark_btdc")} | {"cmv": np.asarray(
+                                                        [p["cmv"]], dtype=object)})
+        fuel = float(np.real(r["fuel_flow_kg_per_h"]).ravel()[0])
+        return {"bsfc_g_per_kwh": 1000 * fuel / (p["bmep_kpa"] * 2.4e-3 * p["rpm"] / 120),
+                "bmep_kpa": p["bmep_kpa"]}
+
+    rep = engine_search(2000, 200, "unblocked", [105, 111, 120], [100, 111, 120],
+                        [0, 20, 28, 36], run=fake_engine, reference=(111.4, 110.8, 28.0))
+    assert len(rep["points"]) == 36 and rep["failed"] == 9
+    assert all(c["bmep_kpa"] == 200 for c in calls)  # target-BMEP mode at the cell
+    best = rep["best"]
+    assert (best["icl_atdc"], best["ecl_btdc"], best["spark_btdc"]) == (111.0, 111.0, 28.0)
+    assert abs(rep["reference_gap_pct"]) < 0.1
+    assert rep["reference_distance_deg"]["icl_atdc"] == pytest.approx(0.4)

@@ -4,6 +4,10 @@ At selected cells of a maps table the full engine simulation is run at the calib
 point in target-BMEP mode (the throttle is solved for the cell's BMEP) and the surrogate's
 bsfc and MAP are compared with the engine's: ``error = model / engine − 1`` [%]. The
 achieved BMEP is reported too (a target-BMEP solve that misses its target is visible).
+
+:func:`engine_search` optimises directly on the simulation at one cell (a coarse grid over
+the same decision variables) so that the surrogate's optimum can be compared with the
+engine's.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import numpy as np
 
 from enginecal.errors import bad
 
-__all__ = ["select_cells", "verify_maps"]
+__all__ = ["engine_search", "select_cells", "verify_maps"]
 
 
 def select_cells(table: dict[str, np.ndarray], objective: str, n: int) -> np.ndarray:
@@ -96,3 +100,66 @@ def verify_maps(maps: Any, spec: Any = None, *, cells: int = 20, objective: str 
             "bsfc_error_pct_max_abs": float(err.max()) if err.size else None,
             "bmep_error_kpa_max_abs": float(berr.max()) if berr.size else None,
             "seconds": time.perf_counter() - t0}
+
+
+def _engine_runner(spec: Any, engine: Any = None) -> Callable[[dict[str, Any]], dict]:
+    from enginecal.sim.engine import Engine, run_operating_point
+    from enginecal.sim.operating_point import OperatingPoint
+
+    eng = engine or Engine(spec)
+    state: dict[str, Any] = {"warm": None}
+
+    def run(point: dict[str, Any]) -> dict:
+        sol = run_operating_point(eng, OperatingPoint(**point), state["warm"])
+        state["warm"] = sol.warm_start
+        return dict(sol.outputs)
+    return run
+
+
+def engine_search(rpm: float, bmep_kpa: float, cmv: str, icl_atdc: Any, ecl_btdc: Any,
+                  spark_btdc: Any, *, spec: Any = None, engine: Any = None,
+                  run: Callable[[dict[str, Any]], dict] | None = None,
+                  reference: Any = None) -> dict[str, Any]:
+    """Coarse search on the high-fidelity engine at one cell: every combination of the given
+    ICL, ECL and spark values [deg] in target-BMEP mode; the best bsfc wins.
+
+    ``run`` (a callable: operating-point dict → outputs with ``bsfc_g_per_kwh``) replaces the
+    simulation (tests); by default the engine of ``spec`` is run. With ``reference`` (a set
+    point (ICL, ECL, spark), e.g. the surrogate's optimum) the result also holds that point's
+    engine bsfc and how far it is from the engine's best: ``reference_gap_pct`` [%].
+    """
+    if run is None:
+        from enginecal.engines.spec import load_engine
+
+        run = _engine_runner(spec if spec is not None else load_engine(), engine)
+    grid = [(float(i), float(e), float(s)) for i in np.atleast_1d(icl_atdc)
+            for e in np.atleast_1d(ecl_btdc) for s in np.atleast_1d(spark_btdc)]
+    if not grid:
+        raise bad("engine_search", "empty grid", "at least one ICL, ECL and spark value")
+    base = {"rpm": float(rpm), "bmep_kpa": float(bmep_kpa), "cmv": cmv}
+
+    def one(x: tuple[float, float, float]) -> dict[str, Any]:
+        row: dict[str, Any] = {"icl_atdc": x[0], "ecl_btdc": x[1], "spark_btdc": x[2]}
+        try:
+            out = run({**base, **row})
+            row.update(ok=True, bsfc_g_per_kwh=float(out["bsfc_g_per_kwh"]),
+                       bmep_achieved_kpa=float(out.get("bmep_kpa", np.nan)))
+        except (ValueError, RuntimeError, ArithmeticError) as exc:
+            row.update(ok=False, error=(str(exc).splitlines() or [type(exc).__name__])[0])
+        return row
+
+    t0 = time.perf_counter()
+    rows = [one(x) for x in grid]
+    good = [r for r in rows if r["ok"] and np.isfinite(r["bsfc_g_per_kwh"])]
+    best = min(good, key=lambda r: r["bsfc_g_per_kwh"]) if good else None
+    out: dict[str, Any] = {**base, "points": rows, "best": best, "failed": len(rows) - len(good)}
+    if reference is not None and best is not None:
+        ref = one(tuple(float(v) for v in reference))
+        out["reference"] = ref
+        if ref["ok"]:
+            out["reference_gap_pct"] = 100.0 * (ref["bsfc_g_per_kwh"] / best["bsfc_g_per_kwh"]
+                                                 - 1.0)
+            out["reference_distance_deg"] = {
+                k: ref[k] - best[k] for k in ("icl_atdc", "ecl_btdc", "spark_btdc")}
+    out["seconds"] = time.perf_counter() - t0
+    return out
