@@ -7,7 +7,24 @@ under actuator rate limits, and the exports to DCM 2.0, ASAM CDFX 2.0 and CSV.
 * :func:`calibrate` → :class:`CalibrationResult` (``maps.parquet``) — §5.4–5.6.
 * :class:`RateLimits`, :func:`smooth_maps` — rate limits of (5-3)/(5-5).
 * :func:`export_maps`, :func:`read_dcm`, :func:`read_cdfx` — ECU exchange formats.
+* :func:`verify_maps`, :func:`engine_search` (``enginecal.calibration.verify``) — the maps
+  checked on the high-fidelity engine.
 * :mod:`enginecal.calibration.synthetic` — stand-ins for tests and benchmarks only.
+
+Example (any fitted networks with ``predict`` / ``predict_gradient`` / ``in_domain`` over
+rpm, bmep_kpa, icl_atdc, ecl_btdc, spark_btdc, cmv, and a COV estimator)::
+
+    from enginecal.calibration import Bounds, CalibrationModels, calibrate, export_maps
+    from enginecal.engines.spec import load_engine
+
+    spec = load_engine()
+    models = CalibrationModels.from_spec(spec, fuel=fuel_net, map=map_net, burn=burn_net,
+                                         cov=cov_estimator)
+    res = calibrate(models, range(1000, 6001, 250), range(50, 901, 50),
+                    bounds=Bounds.from_spec(spec), objective="both", w_ratio="auto",
+                    full_load=(wot_rpm, wot_bmep_kpa))
+    res.write("work/cal")                     # maps.parquet, calibration.json, figures
+    export_maps("work/cal/maps.parquet", "dcm", "work/cal/maps.dcm")
 """
 
 from enginecal.calibration.export import export_maps, load_labels, read_cdfx, read_dcm
