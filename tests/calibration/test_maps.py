@@ -156,3 +156,17 @@ def test_fixed_cam_reference_is_never_better_than_the_optimum():
     assert np.all(t["bsfc_gain_vs_fixed_cam_pct"] >= -1e-3)
     assert np.mean(t["bsfc_gain_vs_fixed_cam_pct"]) > 0.1
     assert res.summary()["objectives"]["fuel"]["gain_vs_fixed_cam_pct_mean"] > 0.1
+
+
+def test_constrained_mode_with_smoothing_keeps_limits_exact_and_reports_cov():
+    lim = RateLimits(cam_deg_per_rpm=0.002, cam_deg_per_kpa=0.01, spark_deg_per_rpm=0.002,
+                     spark_deg_per_kpa=0.02)
+    res = calibrate(synthetic_models(), [1000.0, 1500.0, 2000.0], [50.0, 150.0, 250.0],
+                    bounds=BOUNDS, objective="fuel+stability", stability="constrained",
+                    limits=lim, n_candidates=64, n_starts=2)
+    t = res.table
+    X = np.column_stack([t["icl_atdc"], t["ecl_btdc"], t["spark_btdc"]])
+    assert max_violation(X, map_edges(t["rpm"], t["bmep_kpa"], t["cmv"], lim)) <= 0.0
+    # COV after smoothing: the hard limit becomes a penalty; the flag says where it holds
+    assert np.array_equal(t["cov_ok"], t["cov_imep_pct"] <= 3.0 * (1 + 1e-6))
+    assert t["cov_ok"].mean() >= 0.75
