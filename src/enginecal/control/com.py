@@ -404,7 +404,13 @@ class ControlOrientedModel:
 
         p0 = self.scalars["p_amb_pa"]
         lo, hi = 0.1 * p0, 0.9999 * p0
-        pm = brentq(balance, lo, hi, xtol=1e-6) if balance(lo) * balance(hi) < 0 else hi
+        b_lo, b_hi = balance(lo), balance(hi)
+        if b_lo <= 0.0:  # the cylinders draw more than the throttle passes even at 10 % p_0
+            pm = lo
+        elif b_hi >= 0.0:  # the throttle passes more than the cylinders draw at p_0
+            pm = hi
+        else:
+            pm = brentq(balance, lo, hi, xtol=1e-6)
         return np.array([pm, throttle_deg, icl_atdc, ecl_btdc, cmv, rpm])
 
     # ---------------------------------------------------------------- symbolic form

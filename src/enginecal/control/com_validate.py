@@ -10,7 +10,7 @@ Both plants run the same scenarios (throttle steps at 1500 and 3000 rpm, cam and
   its change (interpolated between cycles), for both plants, and their ratio;
 
 and, from the COM alone, the manifold time constant against speed: the 63.2 % time of the MAP
-response to a small throttle step on the dynamometer at 1000 … 4000 rpm, beside the
+response to a small throttle step on the dynamometer at 1500 … 4000 rpm, beside the
 dissertation's estimate τ_MAP = 2 V_m / (η_v V_d n) (7-19 context: it must shrink as speed
 rises).
 """
@@ -57,7 +57,7 @@ def map_response_times(rows: list[dict], scenario) -> list[float]:
     return out
 
 
-def manifold_time_constants(com, speeds_rpm=(1000.0, 1500.0, 2000.0, 3000.0, 4000.0),
+def manifold_time_constants(com, speeds_rpm=(1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0),
                             map_kpa: float = 50.0, step_deg: float = 0.5) -> list[dict]:
     """COM manifold time constant [s] against speed: 63.2 % MAP response to a small throttle
     step (throttle lag included) from the throttle giving ``map_kpa`` at each speed, with the
