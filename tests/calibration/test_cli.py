@@ -92,3 +92,37 @@ def test_bad_input_is_one_line(args, msg, tmp_path):
 
     assert re.search(msg, str(r.exception)), str(r.exception)
     assert "\n" not in str(r.exception)
+
+
+def test_full_load_from_a_file_and_from_wot(mlp_nets, tmp_path, monkeypatch):
+    from enginecal.calibration import read_maps
+    from enginecal.io import write_json, write_table
+    from enginecal.surrogate import save_model
+
+    files = [str(save_model(n, tmp_path / f"{r}.json")) for r, n in mlp_nets.items()]
+    cov = write_json(tmp_path / "cov.json", {"equations": {
+        "unblocked": {"intercept": -0.3, "coefficients": {"burn_10_90_deg": 0.05}},
+        "blocked": {"intercept": -0.7, "coefficients": {"burn_10_90_deg": 0.05}}}},
+        format="enginecal.cov.equations", version=1)
+    common = ["calibrate", "--rpm", "1500,2500", "--bmep-kpa", "150,300", "--fuel-model",
+              files[0], "--map-model", files[1], "--burn-model", files[2], "--cov-model",
+              str(cov), "--objective", "fuel", "--no-figures", "--no-smooth"]
+    fl = write_table(tmp_path / "fl.csv", {"rpm": [1000.0, 3000.0], "bmep_kpa": [200.0, 200.0]})
+    r = _run([*common, "--full-load", str(fl), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    t = read_maps(tmp_path / "a" / "maps.parquet")
+    assert set(t["bmep_kpa"]) == {150.0}  # 300 kPa is above this full-load curve
+
+    import enginecal.sim.engine as sim_engine
+
+    seen = {}
+
+    def fake_wot(spec, speeds_rpm, **kw):
+        seen["speeds"] = list(speeds_rpm)
+        return [{"rpm": float(s), "bmep_kpa": 250.0} for s in speeds_rpm]
+
+    monkeypatch.setattr(sim_engine, "full_load_curve", fake_wot)
+    r = _run([*common, "--full-load", "wot", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 0, r.output
+    assert seen["speeds"] == [1500.0, 2500.0]
+    assert set(read_maps(tmp_path / "b" / "maps.parquet")["bmep_kpa"]) == {150.0}

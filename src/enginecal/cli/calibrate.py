@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 
 from enginecal.cli._common import (
@@ -91,9 +92,12 @@ def calibrate_cmd(
     cov_model: Annotated[Path | None, typer.Option(
         "--cov-model", metavar="PATH", help="COV estimator JSON ('enginecal stability fit'); "
                                             "default: the bundled one.")] = None,
-    full_load: Annotated[Path | None, typer.Option(
-        "--full-load", metavar="PATH", help="Full-load curve (CSV/Parquet with rpm, bmep_kpa): "
-                                            "cells above it are left out.")] = None,
+    full_load: Annotated[str | None, typer.Option(
+        "--full-load", metavar="PATH|wot",
+        help="Full-load curve: a CSV/Parquet file with rpm, bmep_kpa, or 'wot' to run the "
+             "engine at wide-open throttle and MBT spark at each speed of --rpm (default "
+             "cams). Cells above it are left out; without it the networks' validity domain "
+             "decides.")] = None,
     smooth: Annotated[bool, typer.Option(
         "--smooth/--no-smooth", help="Enforce the rate limits between neighbouring cells."
     )] = True,
@@ -157,7 +161,14 @@ def calibrate_cmd(
         bounds = Bounds.from_spec(spec)
         fixed = (float(spec.valves.intake.default_centreline),
                  float(spec.valves.exhaust.default_centreline))
-    if full_load is not None:
+    if full_load is not None and full_load.strip().lower() == "wot":
+        if synthetic:
+            raise bad("--full-load", "'wot'", "needs the engine: not with --synthetic")
+        from enginecal.sim import engine as sim_engine
+
+        pts = sim_engine.full_load_curve(spec, rpm_axis)
+        fl = (np.array([p["rpm"] for p in pts]), np.array([p["bmep_kpa"] for p in pts]))
+    elif full_load is not None:
         from enginecal.io import read_table
 
         t = read_table(full_load, "--full-load", columns=("rpm", "bmep_kpa"))
