@@ -1,7 +1,7 @@
 """Tests of enginecal.physics.flame_geometry: chamber geometry and spherical flame tables.
 
-Analytic references: the sphere ∩ flat-disc slicing of physics.md §4 (itself checked against the
-free sphere and the hemisphere), closed-form roof / dome / plug-body volumes, and Monte-Carlo
+Analytic references: the sphere ∩ flat-disc slicing of docs/physics.md §4 (itself checked against
+the free sphere and the hemisphere), closed-form roof / dome / plug-body volumes, and Monte-Carlo
 sampling of `Chamber.contains`. Area comparisons are restricted to radii where A_f exceeds 2 % of
 its peak at that piston position (a relative error is meaningless where A_f → 0).
 """

@@ -1,4 +1,4 @@
-"""Tests of enginecal.physics.flame_speed against the physics.md §3.1 check values."""
+"""Tests of enginecal.physics.flame_speed against the docs/physics.md §3.1 check values."""
 
 import pytest
 

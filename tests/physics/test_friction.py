@@ -1,4 +1,4 @@
-"""Tests of enginecal.physics.friction (Chen–Flynn, physics.md §8.1)."""
+"""Tests of enginecal.physics.friction (Chen–Flynn, docs/physics.md §8.1)."""
 
 import pytest
 

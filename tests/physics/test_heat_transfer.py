@@ -1,4 +1,4 @@
-"""Tests of enginecal.physics.heat_transfer (Woschni, physics.md §6.1)."""
+"""Tests of enginecal.physics.heat_transfer (Woschni, docs/physics.md §6.1)."""
 
 import pytest
 

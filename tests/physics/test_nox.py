@@ -1,4 +1,5 @@
-"""Tests of enginecal.physics.nox (extended Zeldovich, Lavoie–Heywood–Keck rate, physics.md §7)."""
+"""Tests of enginecal.physics.nox (extended Zeldovich, Lavoie–Heywood–Keck rate,
+docs/physics.md §7)."""
 
 import math
 

@@ -177,8 +177,8 @@ def test_nasa7_json_header_and_common_t_mid():
 
 
 def test_stoich_afr_matches_physics_md():
-    # physics.md §5.3 (computed with Cantera): 15.12 with Ar (0.0093 Ar; here 0.0096 lumps CO2),
-    # 15.03 for O2 + 3.76 N2.
+    # docs/physics.md §5.3 (computed with Cantera): 15.12 with Ar (0.0093 Ar; here 0.0096
+    # lumps CO2), 15.03 for O2 + 3.76 N2.
     assert th.stoich_afr() == pytest.approx(15.12, abs=0.02)
     assert th.stoich_afr(air={"O2": 1 / 4.76, "N2": 3.76 / 4.76}) == pytest.approx(15.03, abs=0.01)
     assert th.air_molar_mass_kg_per_mol() == pytest.approx(0.02896, abs=1e-5)
@@ -305,7 +305,8 @@ def test_unburned_mixture_matches_cantera(case):
 
 
 def test_lower_heating_value_of_iso_octane():
-    # physics.md §5.3: LHV of gaseous iso-octane at 298 K, H2O vapour = 44.65 MJ/kg (NASA data).
+    # docs/physics.md §5.3: LHV of gaseous iso-octane at 298 K, H2O vapour = 44.65 MJ/kg
+    # (NASA data).
     m = th.UnburnedMixture(1.0, 0.0)
     prod = th.GasMixture.from_mole_fractions(
         {k: v for k, v in th.frozen_residual_mole_fractions(1.0).items() if v > 0}
@@ -372,9 +373,9 @@ def test_hp_flame_temperature_matches_cantera_and_physics_md(table):
     assert case["phi"] == 1.0 and case["x_res"] == 0.0
     t = th.adiabatic_flame_temperature_hp_k(1.0, 0.0, case["t_u_k"], case["p_pa"])
     assert abs(t - case["t_ad_k"]) < 10.0
-    assert abs(t - 2271.0) < 15.0  # physics.md §5.3
+    assert abs(t - 2271.0) < 15.0  # docs/physics.md §5.3
     assert abs(case["t_ad_k"] - 2271.0) < 15.0
-    # Equilibrium NO at the flame (physics.md: x_NO,e = 0.0024).
+    # Equilibrium NO at the flame (docs/physics.md: x_NO,e = 0.0024).
     x_no = table.at_phi(1.0).props(t, case["p_pa"])["x_NO"]
     assert x_no == pytest.approx(case["x_no"], rel=0.03)
     assert x_no == pytest.approx(0.0024, rel=0.05)

@@ -132,7 +132,8 @@ def _find_uv_reference(ref, t0, p0_bar, x_res):
 # ---------------------------------------------------------------- plausibility and trends
 def test_fired_cycle_is_physically_credible(cyl, spec):
     s = _burn(cyl, spec, spark=30.0)
-    # physics.md §12.2: 0–10 % in 15–30° CA, 10–90 % in 20–35° CA at mid-load; MBT MFB50 ≈ 8–10°
+    # docs/physics.md §12.2: 0–10 % in 15–30° CA, 10–90 % in 20–35° CA at mid-load;
+    # MBT MFB50 ≈ 8–10°
     assert 10.0 < s["burn_0_10_deg"] < 40.0
     assert 15.0 < s["burn_10_90_deg"] < 45.0
     assert -5.0 < s["mfb50_deg"] < 30.0
@@ -176,7 +177,7 @@ def test_more_residual_slows_the_burn(cyl, spec):
     dilute = _burn(cyl, spec, ivc=_ivc(spec, x_res=0.20))
     assert dilute["burn_0_10_deg"] > lean["burn_0_10_deg"]
     assert dilute["burn_10_90_deg"] > lean["burn_10_90_deg"]
-    # dilution lowers the burned-gas temperature and hence NO (physics.md §7)
+    # dilution lowers the burned-gas temperature and hence NO (docs/physics.md §7)
     assert dilute["nox_ei_g_per_kg"] < lean["nox_ei_g_per_kg"]
 
 

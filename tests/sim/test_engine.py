@@ -1,18 +1,18 @@
 """The full four-cylinder engine on the default spec: convergence and credible behaviour.
 
-Ranges used (physics.md §12.2, "textbook-range targets", mostly UNSOURCED typical values, and
+Ranges used (docs/physics.md §12.2, "textbook-range targets", mostly UNSOURCED typical values, and
 the dissertation where it gives numbers):
 * WOT volumetric efficiency of an NA four-valve engine: ≈ 0.85–0.95 at the torque peak,
-  falling at low and high speed (physics.md §12.2);
+  falling at low and high speed (docs/physics.md §12.2);
 * residual gas fraction: ≈ 5–8 % at WOT, 10–25 % at light load with overlap, higher at idle
-  (physics.md §12.2);
-* 10–90 % burn: 20–35° CA at mid-load, longer with dilution (physics.md §12.2); we accept
+  (docs/physics.md §12.2);
+* 10–90 % burn: 20–35° CA at mid-load, longer with dilution (docs/physics.md §12.2); we accept
   12–40° at part load, where our C_β calibration gives 16–20°;
-* minimum bsfc of a modern NA PFI SI engine ≈ 235–270 g/kWh (physics.md §12.2); at 2 bar BMEP
+* minimum bsfc of a modern NA PFI SI engine ≈ 235–270 g/kWh (docs/physics.md §12.2); at 2 bar BMEP
   part load bsfc is well above the minimum (pumping and friction): 330–460 g/kWh;
 * blocked CMV: burns up to twice as fast at light load (dissertation §2.5–2.6, Figs. 2-14,
   2-16) and cuts air flow by up to 23 % at 6000 rpm and MAP 0.9 atm (dissertation §3.6,
-  SYSTEM.md §7).
+  docs/design.md §7).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def test_converges_at_idle(engine):
     assert o["converged"]
     assert 0.0 < o["bmep_kpa"] < 200.0  # idle: a small load
     assert 25.0 < o["map_kpa"] < 60.0
-    assert 0.15 < o["residual_fraction"] < 0.45  # higher than light load (physics.md §12.2)
+    assert 0.15 < o["residual_fraction"] < 0.45  # higher than light load (docs/physics.md §12.2)
 
 
 def test_part_load_is_credible(part_load):
@@ -97,7 +97,7 @@ def test_full_load_converges_and_is_credible(wot_curve):
     assert 220.0 < bsfc_min < 280.0
     torque = np.array([p["torque_nm"] for p in wot_curve])
     assert 170.0 < torque.max() < 260.0  # 2.4 L NA: ~ 90–105 Nm/L
-    # MBT spark within the search range, MFB50 near the MBT phasing (physics.md §12.2)
+    # MBT spark within the search range, MFB50 near the MBT phasing (docs/physics.md §12.2)
     assert all(0.0 < p["spark_btdc"] < 50.0 for p in wot_curve)
     assert all(2.0 < p["mfb50_deg"] < 14.0 for p in wot_curve)
 

@@ -1,6 +1,6 @@
 """Virtual test cell: reproducibility, COV_IMEP trends and magnitude, measured-data long form.
 
-COV_IMEP ranges: physics.md §12.2 / §10 — below 2–3 % in normal operation, a 3–5 % practitioner
+COV_IMEP ranges: docs/physics.md §12.2 / §10 — below 2–3 % in normal operation, a 3–5 % practitioner
 target, about 10 % the drivability limit, rising steeply with dilution (residual, overlap) and
 toward idle ([S31]; the dissertation's chapter 4 data show the same trends).
 """

@@ -16,7 +16,7 @@ unburned and a burned zone with the turbulent entrainment model
 
 The total internal energy U is integrated (dU = −p dV − δQ) together with the unburned zone's
 entropy (T_u ds_u = −δq_u, mass leaves the unburned zone at its own state); p, T_u and T_b
-follow each step from the volume constraint and U (physics.md §5.1, "robust choice"). Energy is
+follow each step from the volume constraint and U (docs/physics.md §5.1, "robust choice"). Energy is
 therefore conserved by construction up to the quadrature of p dV, which the tests check with an
 independent trapezoid integral of the recorded trace.
 
@@ -152,7 +152,7 @@ class ClosedCycleOptions(BaseModel):
     no_freeze_t_k: float = Field(
         1600.0, ge=1000.0,
         description="burned-gas temperature below which NO chemistry is frozen [K] "
-        "(physics.md §7: chemistry freezes below ≈1800–2000 K; 1600 K is conservative)",
+        "(docs/physics.md §7: chemistry freezes below ≈1800–2000 K; 1600 K is conservative)",
     )
 
 

@@ -4,7 +4,7 @@ A converged operating point of the full engine (:mod:`enginecal.sim.engine`) fix
 exchange: the trapped mass, residual fraction, IVC pressure and temperature and the IVC
 turbulence of cylinder 1, and its open-valve pressure trace. Each of the N cycles then runs the
 two-zone closed cycle of that cylinder with independent, seeded normal perturbations whose
-magnitudes are the spec's ``[variability]`` section (physics.md §10):
+magnitudes are the spec's ``[variability]`` section (docs/physics.md §10):
 
 * turbulence intensity at spark u'₀ × (1 + σ_u ξ₁) (early-flame turbulence, the major
   contributor per LES, Ghaderi Masouleh et al. 2019);
