@@ -167,7 +167,7 @@ def _execute(todo, store, spec, runner, workers, timeout_s, progress, keys, scal
             task = bar.add_task("runs", total=len(todo), failed=0, rate="")
             rec = _Recorder(store, keys, scale, seed, bar, task)
             queue = list(todo)
-            while queue or any(w.row is not None for w in pool):
+            while (queue and pool) or any(w.row is not None for w in pool):
                 for w in pool:
                     if w.ready and w.row is None and queue:
                         row = queue.pop(0)
@@ -196,7 +196,7 @@ def _execute(todo, store, spec, runner, workers, timeout_s, progress, keys, scal
                             rec.record(row, (row["run_id"], "failed",
                                              f"timeout after {timeout_s:g} s",
                                              time.perf_counter() - w.t_start, None))
-                            pool[i] = _Worker(mpctx, runner, spec_json)
+                            pool[i] = _Worker(mpctx, runner, spec_json) if queue else None
                         continue
                     kind, payload = msg
                     if kind == "ready":
@@ -220,7 +220,8 @@ def _execute(todo, store, spec, runner, workers, timeout_s, progress, keys, scal
                         if n_init_failures > 3 * len(pool):
                             raise bad("workers", "worker processes keep dying",
                                       f"last exit code {code}")
-                        pool[i] = _Worker(mpctx, runner, spec_json)
+                        pool[i] = _Worker(mpctx, runner, spec_json) if queue else None
+                pool = [w for w in pool if w is not None]  # ended workers not needed again
     finally:
         for w in pool:
             if w.row is not None:
