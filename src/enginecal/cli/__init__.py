@@ -51,6 +51,7 @@ from pydantic import ValidationError
 from enginecal import __version__
 from enginecal.cli import (
     analyze,
+    calibrate,
     combustion,
     demo,
     doe,
@@ -112,7 +113,8 @@ def _root(
     """
 
 
-for _stage in (engine, simulate, analyze, combustion, doe, surrogate, sensor, stability, demo):
+for _stage in (engine, simulate, analyze, combustion, doe, surrogate, sensor, stability,
+               calibrate, demo):
     app.add_typer(_stage.app)
 
 
