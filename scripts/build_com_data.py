@@ -1,12 +1,14 @@
 """Rebuild the bundled control-oriented model of the default engine (issue 13).
 
 1. steady high-fidelity runs on a 240-point Latin hypercube (speed, throttle, cams, spark, CMV)
+   and a 100-point one over the scenarios' part-load region
    → ``src/enginecal/control/data/com_runs.parquet`` (``--reuse`` keeps an existing file);
 2. the COM fitted to them → ``src/enginecal/control/data/com_default.json``;
 3. its validation against the high-fidelity transient engine on the chapter 6 step scenarios
    → ``src/enginecal/control/data/com_validation.json``.
 
-    python scripts/build_com_data.py [--n 240] [--seed 0] [--reuse] [--no-validate]
+    python scripts/build_com_data.py [--n 240] [--n-dense 100] [--seed 0] [--reuse]
+                                     [--no-validate]
 
 About 20–40 min on 2 shared cores (steps 1 and 3; step 2 takes seconds).
 """
@@ -17,7 +19,7 @@ import argparse
 import time
 from pathlib import Path
 
-from enginecal.control.com_data import collect_com_data
+from enginecal.control.com_data import collect_com_dataset
 from enginecal.control.com_fit import fit_com
 from enginecal.control.com_validate import validate_com
 from enginecal.engines.spec import load_engine
@@ -29,6 +31,7 @@ DATA = Path(__file__).resolve().parents[1] / "src" / "enginecal" / "control" / "
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=240)
+    ap.add_argument("--n-dense", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reuse", action="store_true", help="keep an existing com_runs.parquet")
     ap.add_argument("--no-validate", action="store_true")
@@ -43,9 +46,10 @@ def main() -> None:
             if i % 20 == 0:
                 print(f"  run {i + 1}/{n}  {time.perf_counter() - t0:.0f} s", flush=True)
 
-        cols = collect_com_data(spec, n=args.n, seed=args.seed, progress=progress)
+        cols = collect_com_dataset(spec, n=args.n, n_dense=args.n_dense, seed=args.seed,
+                                   progress=progress)
         write_table(runs, cols, metadata={"plan": "com", "n": str(args.n),
-                                          "seed": str(args.seed)})
+                                          "n_dense": str(args.n_dense), "seed": str(args.seed)})
     print(f"data: {len(cols['rpm'])} runs ({time.perf_counter() - t0:.0f} s)", flush=True)
     com = fit_com(spec, cols, seed=args.seed)
     com.save(DATA / "com_default.json")

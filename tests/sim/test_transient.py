@@ -168,3 +168,24 @@ def test_bad_commands_are_one_line_errors(engine, start):
 def test_commands_updated_ignores_none():
     c = Commands(10.0, 115.0, 111.0, 30.0, 0.0)
     assert c.updated(throttle_deg=None, spark_btdc=20) == Commands(10.0, 115.0, 111.0, 20.0, 0.0)
+
+
+def test_transient_sections_have_a_source_for_every_value_and_take_toml_overrides():
+    from enginecal.engines.sections_transient import transient_sections
+
+    t = transient_sections()
+    for sec in (t.actuators, t.driveline, t.vehicle):
+        fields = set(type(sec).model_fields) - {"sources"}
+        assert set(sec.sources) == fields and all(sec.sources[f].strip() for f in fields)
+    data = {"vehicle": {"mass_kg": 1200.0, "sources": {"mass_kg": "test car"}},
+            "actuators": {"icl_time_constant_s": 0.2}}
+    t2 = transient_sections(data=data)
+    assert t2.vehicle.mass_kg == 1200.0 and t2.vehicle.source("mass_kg") == "test car"
+    assert t2.vehicle.source("drag_coefficient") == t.vehicle.source("drag_coefficient")
+    assert t2.actuators.icl_time_constant_s == 0.2
+    with pytest.raises(ValueError, match="mass_kg"):
+        transient_sections(data={"vehicle": {"mass_kg": -1.0}})
+    with pytest.raises(ValueError, match="unknown key"):
+        transient_sections(data={"vehicle": {"sources": {"colour": "red"}}})
+    with pytest.raises(ValueError):
+        transient_sections(data={"vehicle": {"mass_kg": "heavy"}})  # strict: no coercion

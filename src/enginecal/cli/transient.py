@@ -238,7 +238,10 @@ def com_build(
         "--data", metavar="PATH", help="Steady high-fidelity runs (.parquet/.csv) to fit on; "
                                        "default: collect them now.")] = None,
     n: Annotated[int, typer.Option("--n", metavar="N",
-                                   help="Steady points to collect, 50..2000.")] = 240,
+                                   help="Steady points of the broad plan, 50..2000.")] = 240,
+    n_dense: Annotated[int, typer.Option(
+        "--n-dense", metavar="N", help="Steady points of the dense part-load plan, 0..2000.")]
+    = 100,
     save_data: Annotated[Path | None, typer.Option(
         "--save-data", metavar="PATH", help="Also write the collected runs (.parquet).")] = None,
     seed: Annotated[int, typer.Option("--seed", metavar="N", help="Seed of plan and fit.")] = 0,
@@ -250,15 +253,17 @@ def com_build(
 
     \b
     Examples:
-      enginecal com build --n 240 --out work/com.json --save-data work/com_runs.parquet
+      enginecal com build --n 240 --n-dense 100 --out work/com.json --save-data work/runs.parquet
       enginecal com build --data work/com_runs.parquet --out work/com.json --json
     """
-    from enginecal.control.com_data import collect_com_data
+    from enginecal.control.com_data import collect_com_dataset
     from enginecal.control.com_fit import fit_com
     from enginecal.io import read_table, write_table
 
     if not 50 <= n <= 2000:
         raise bad("n", n, "50..2000")
+    if not 0 <= n_dense <= 2000:
+        raise bad("n-dense", n_dense, "0..2000")
     inputs = [p for p in (data, engine) if p is not None]
     check_out(out, "out", inputs=inputs, suffixes=(".json",))
     check_out(save_data, "save-data", inputs=[*inputs, out], suffixes=(".parquet",))
@@ -267,7 +272,7 @@ def com_build(
     if data is not None:
         cols = read_table(data, "data")
     else:
-        cols = collect_com_data(spec, n=n, seed=seed)
+        cols = collect_com_dataset(spec, n=n, n_dense=n_dense, seed=seed)
         if save_data is not None:
             write_table(save_data, cols, "save-data")
     com = fit_com(spec, cols, seed=seed)

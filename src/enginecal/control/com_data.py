@@ -15,7 +15,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["COM_PLAN_RANGES", "collect_com_data", "com_plan"]
+__all__ = ["COM_DENSE_RANGES", "COM_PLAN_RANGES", "collect_com_data", "collect_com_dataset",
+           "com_plan", "concat_runs"]
 
 COM_PLAN_RANGES: dict[str, tuple[float, float]] = {
     "rpm": (1000.0, 4000.0),
@@ -32,17 +33,30 @@ COLUMNS = ("rpm", "throttle_deg", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv", "
            "nox_ei_g_per_kg", "fuel_flow_kg_per_h", "imep_net_kpa", "converged", "cycles")
 
 
-def com_plan(n: int, seed: int = 0, blocked_fraction: float = 0.3) -> list[dict]:
-    """``n`` plan points (maximin-free scrambled LHS from scipy, seeded), CMV blocked in a
-    ``blocked_fraction`` of them; sorted for warm starts (CMV, speed, throttle)."""
+COM_DENSE_RANGES: dict[str, tuple[float, float]] = {
+    "rpm": (1200.0, 3600.0),
+    "throttle_deg": (8.0, 26.0),
+    "icl_atdc": (95.0, 135.0),
+    "ecl_btdc": (91.0, 131.0),
+    "spark_btdc": (18.0, 40.0),
+}
+"""A second, denser plan over the region the chapter 6/7 scenarios run in (part load near the
+default spark), where the COM's steady torque must be within a few percent."""
+
+
+def com_plan(n: int, seed: int = 0, blocked_fraction: float = 0.3,
+             ranges: dict[str, tuple[float, float]] | None = None) -> list[dict]:
+    """``n`` plan points (scrambled LHS from scipy, seeded) over ``ranges`` (default
+    :data:`COM_PLAN_RANGES`), CMV blocked in a ``blocked_fraction`` of them; sorted for warm
+    starts (CMV, speed, throttle)."""
     from scipy.stats import qmc
 
-    names = list(COM_PLAN_RANGES)
+    rng_ = COM_PLAN_RANGES if ranges is None else ranges
+    names = list(rng_)
     u = qmc.LatinHypercube(d=len(names) + 1, seed=seed).random(n)
     pts = []
     for row in u:
-        p = {k: COM_PLAN_RANGES[k][0] + row[i] * (COM_PLAN_RANGES[k][1] - COM_PLAN_RANGES[k][0])
-             for i, k in enumerate(names)}
+        p = {k: rng_[k][0] + row[i] * (rng_[k][1] - rng_[k][0]) for i, k in enumerate(names)}
         p["cmv"] = 1.0 if row[-1] < blocked_fraction else 0.0
         pts.append(p)
     pts.sort(key=lambda p: (p["cmv"], round(p["rpm"] / 250.0), p["throttle_deg"]))
@@ -50,7 +64,8 @@ def com_plan(n: int, seed: int = 0, blocked_fraction: float = 0.3) -> list[dict]
 
 
 def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002,
-                     progress: Callable[[int, int, dict], None] | None = None) -> dict:
+                     progress: Callable[[int, int, dict], None] | None = None,
+                     ranges: dict[str, tuple[float, float]] | None = None) -> dict:
     """Run the plan on the high-fidelity engine; returns columns (dict of arrays).
 
     ``tolerance`` is the steady solver's per-cycle settling tolerance (tighter than the 0.5 %
@@ -63,7 +78,7 @@ def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002
     rows = []
     warm = None
     last_key = None
-    for i, p in enumerate(com_plan(n, seed)):
+    for i, p in enumerate(com_plan(n, seed, ranges=ranges)):
         d_cm = spec.intake.throttle_equivalent_diameter_m(p["throttle_deg"]) * 100.0
         op = OperatingPoint(rpm=p["rpm"], throttle_dia_cm=max(d_cm, 0.3),
                             icl_atdc=p["icl_atdc"], ecl_btdc=p["ecl_btdc"],
@@ -91,3 +106,23 @@ def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002
             progress(i, n, row)
     cols = {k: np.array([r[k] for r in rows], dtype=float) for k in (*COLUMNS, "wall_time_s")}
     return cols
+
+
+def collect_com_dataset(spec, n: int = 240, n_dense: int = 100, seed: int = 0,
+                        progress: Callable[[int, int, dict], None] | None = None) -> dict:
+    """The COM's training set: the broad plan (``n`` runs, seed ``seed``) and the dense plan
+    over the scenarios' region (``n_dense`` runs, seed ``seed + 1``), with a ``plan`` column
+    (0 broad, 1 dense)."""
+    parts = [collect_com_data(spec, n=n, seed=seed, progress=progress)]
+    if n_dense > 0:
+        parts.append(collect_com_data(spec, n=n_dense, seed=seed + 1, progress=progress,
+                                      ranges=COM_DENSE_RANGES))
+    return concat_runs(parts)
+
+
+def concat_runs(parts: list[dict]) -> dict:
+    """Columns of several collections one after the other, with the ``plan`` index column."""
+    keys = [k for k in parts[0] if k != "plan"]
+    out = {k: np.concatenate([np.asarray(p[k], dtype=float) for p in parts]) for k in keys}
+    out["plan"] = np.concatenate([np.full(len(p["rpm"]), float(i)) for i, p in enumerate(parts)])
+    return out
