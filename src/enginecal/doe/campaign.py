@@ -209,9 +209,9 @@ def _execute(todo, store, spec, runner, workers, timeout_s, progress, keys, scal
                         w.kill()
                         raise bad("engine", "worker setup failed", payload)
                     else:  # the worker process died (crash, out of memory, killed)
-                        code = w.proc.exitcode
                         row = w.row
-                        w.kill()
+                        w.kill()  # joins it: its exit code is known from here on
+                        code = w.proc.exitcode
                         if row is not None:
                             rec.record(row, (row["run_id"], "failed",
                                              f"worker process died (exit code {code})",
