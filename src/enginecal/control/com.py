@@ -17,7 +17,10 @@ Per engine cycle (δ = 120/N s) the COM advances
 and reports, from the networks for torque, residual fraction, bsfc and NOx (6-9 … 6-11, with
 spark), evaluated at the cycle-mean state: brake torque, MAP, residual fraction, bsfc, NOx,
 air and fuel per cylinder. Inside a cycle the manifold pressure is integrated with ``n_sub``
-classical Runge–Kutta steps at the cycle's speed.
+steps of Alexander's L-stable two-stage SDIRK method (second order; each stage solved by three
+Newton steps) at the cycle's speed: near wide-open throttle the filling is stiff (the orifice
+flow's slope grows without bound as P_m → p_0), which explicit Runge–Kutta steps of a cycle
+cannot follow.
 
 The cycle map is written once (:func:`_cycle_map`, scalar arithmetic and ``tanh``/``sqrt``/
 ``fmin``/``fmax`` only) and instantiated twice from the same code object: compiled by numba
@@ -66,6 +69,7 @@ DEFAULT_COM_FILE = "com_default.json"
  P_NET_AIR, P_NET_TQ, P_NET_XRES, P_NET_BSFC, P_NET_NOX, P_PCR, P_HEAD) = range(30)
 """Scalars first; P_NET_* hold the offsets of the five networks' blocks in the vector."""
 LOAD_DYNO, LOAD_FREE = 0.0, 1.0
+SDIRK_GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 WORK_SIZE = 72  # scratch: first hidden layer (h1 ≤ 64), then up to 6 normalised inputs
 
 
@@ -156,11 +160,26 @@ def _rhs(p, pm, act, rpm, work):
     return p[P_KM] * (mt - mc), mc, mt
 
 
+def _implicit_stage(p, base, hg, act, rpm, work):
+    """Solve P = base + hg·f(P) (three Newton steps, slope by a 1 Pa difference); returns
+    (f(P), ṁ_cyl, ṁ_thr) at the solution."""
+    pm = base
+    for _ in range(3):
+        d0, _c0, _q0 = _rhs(p, pm, act, rpm, work)
+        d1, _c1, _q1 = _rhs(p, pm + 1.0, act, rpm, work)
+        res = pm - base - hg * d0
+        pm = pm - res / (1.0 - hg * (d1 - d0))
+        pm = fmin(fmax(pm, 0.02 * p[P_P0]), 1.05 * p[P_P0])  # noqa: F821
+    _d, mc, mt = _rhs(p, pm, act, rpm, work)
+    return (pm - base) / hg, mc, mt
+
+
 def _cycle_map(p, x, u, x_next, y, act, mean, work):
     """One engine cycle of the COM: x → x_next, outputs y (see the module docstring).
 
     The actuators follow their exact solutions; P_m and the cycle's air and throttle masses
-    are integrated by ``n_sub`` classical Runge–Kutta steps at the cycle's speed.
+    are integrated by ``n_sub`` steps of an L-stable two-stage SDIRK method at the cycle's
+    speed.
     """
     rpm = x[5]
     dt_cycle = 120.0 / rpm
@@ -173,17 +192,17 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
     for i in range(4):
         mean[i + 1] = 0.5 * x[i + 1]
     t = 0.0
+    g = SDIRK_GAMMA
     for _ in range(n_sub):
-        _actuators(p, x, u, t, act)
-        d1, c1, q1 = _rhs(p, pm, act, rpm, work)
-        _actuators(p, x, u, t + 0.5 * h, act)
-        d2, c2, q2 = _rhs(p, pm + 0.5 * h * d1, act, rpm, work)
-        d3, c3, q3 = _rhs(p, pm + 0.5 * h * d2, act, rpm, work)
+        # L-stable two-stage SDIRK (Alexander): the manifold is stiff near wide-open throttle
+        # (the orifice flow's slope grows without bound as P_m → p_0)
+        _actuators(p, x, u, t + g * h, act)
+        k1, c1, q1 = _implicit_stage(p, pm, g * h, act, rpm, work)
         _actuators(p, x, u, t + h, act)
-        d4, c4, q4 = _rhs(p, pm + h * d3, act, rpm, work)
-        pm = pm + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
-        m_air = m_air + h / 6.0 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
-        m_thr = m_thr + h / 6.0 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
+        k2, c2, q2 = _implicit_stage(p, pm + (1.0 - g) * h * k1, g * h, act, rpm, work)
+        pm = pm + h * ((1.0 - g) * k1 + g * k2)
+        m_air = m_air + h * ((1.0 - g) * c1 + g * c2)
+        m_thr = m_thr + h * ((1.0 - g) * q1 + g * q2)
         t = t + h
         mean[0] = mean[0] + pm
         for i in range(4):
@@ -224,7 +243,7 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
     y[11] = m_thr / dt_cycle * 3600.0
 
 
-_DEFINITION = (_net, _throttle_flow, _actuator, _actuators, _rhs, _cycle_map)
+_DEFINITION = (_net, _throttle_flow, _actuator, _actuators, _rhs, _implicit_stage, _cycle_map)
 
 
 def _instantiate(namespace: dict) -> dict:
@@ -246,7 +265,7 @@ def _numba_forms():
         "P_THR_C3", "P_THR_AMIN", "P_TAU_THR", "P_RATE_THR", "P_TAU_ICL", "P_RATE_ICL",
         "P_TAU_ECL", "P_RATE_ECL", "P_CMV_RATE", "P_INERTIA", "P_LOAD_KIND", "P_LOAD_C2",
         "P_N_CYL", "P_FUEL_AIR", "P_N_SUB", "P_NET_AIR", "P_NET_TQ", "P_NET_XRES",
-        "P_NET_BSFC", "P_NET_NOX", "P_PCR", "LOAD_DYNO")}}
+        "P_NET_BSFC", "P_NET_NOX", "P_PCR", "LOAD_DYNO", "SDIRK_GAMMA")}}
     compiled = {}
     for f in _DEFINITION:  # in dependency order: each sees the compiled ones before it
         fn = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__)
@@ -420,7 +439,8 @@ class ControlOrientedModel:
 
         ns = {"tanh": ca.tanh, "sqrt": ca.sqrt, "fmin": ca.fmin, "fmax": ca.fmax, "exp": ca.exp,
               "log": ca.log, "fabs": ca.fabs,
-              **{k: v for k, v in globals().items() if k.startswith("P_") or k == "LOAD_DYNO"}}
+              **{k: v for k, v in globals().items()
+                 if k.startswith("P_") or k in ("LOAD_DYNO", "SDIRK_GAMMA")}}
         forms = _instantiate(ns)
         x = ca.SX.sym("x", N_X)
         u = ca.SX.sym("u", N_U)
