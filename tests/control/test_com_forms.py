@@ -103,3 +103,28 @@ def test_bundled_com_loads_and_agrees_with_its_casadi_form():
     xc, yc = (np.array(a).ravel() for a in f(x, u))
     assert np.abs(xc - xn).max() <= 1e-9 * np.abs(xn).max()
     assert np.abs(yc - y).max() <= 1e-9 * max(1.0, np.abs(y).max())
+
+
+def test_wide_open_throttle_steps_stay_bounded_despite_the_stiff_manifold():
+    """Near p_0 the orifice flow's slope grows without bound: the implicit (SDIRK) cycle map
+    must neither overshoot ambient nor oscillate, and match a fine sub-stepping."""
+    from enginecal.control.com import P_N_SUB
+
+    try:
+        com = load_com()
+    except ValueError:
+        pytest.skip("no bundled COM yet")
+    for rpm, a0, a1 in ((1000.0, 40.0, 80.0), (1500.0, 10.0, 80.0), (1000.0, 80.0, 10.0)):
+        x = com.steady_state(rpm, a0, 115.0, 111.0, 30.0, 0.0)
+        u = np.array([a1, 115.0, 111.0, 30.0, 0.0, 0.0, rpm])
+        xs, _ = com.simulate(x, u, 25)
+        fine = com.p.copy()
+        fine[P_N_SUB] = 32
+        xf, _ = com.simulate(x, u, 25, fine)
+        pm = xs[:, 0]
+        # a 70° step inside one cycle may overshoot ambient by ~1 % in that cycle, no more
+        assert np.all(pm <= 1.01 * com.scalars["p_amb_pa"])
+        step = np.sign(a1 - a0)
+        assert np.all(step * np.diff(pm[2:]) >= -50.0)  # then monotone (to 50 Pa): no ringing
+        assert np.abs(pm - xf[:, 0]).max() < 2e3  # (explicit RK4 cycles were off by 90 kPa)
+        assert abs(pm[-1] - xf[-1, 0]) < 100.0

@@ -70,6 +70,7 @@ DEFAULT_COM_FILE = "com_default.json"
 """Scalars first; P_NET_* hold the offsets of the five networks' blocks in the vector."""
 LOAD_DYNO, LOAD_FREE = 0.0, 1.0
 SDIRK_GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
+PR_LIN = 0.98  # above this pressure ratio the throttle's Ψ is linear in (1 − P_m/p_0)
 WORK_SIZE = 72  # scratch: first hidden layer (h1 ≤ 64), then up to 6 normalised inputs
 
 
@@ -121,15 +122,28 @@ def _net(p, off, a0, a1, a2, a3, a4, a5, work):
     return (y + 1.0) * yhs + ylo
 
 
+def _psi(pr, g):
+    """Orifice function Ψ of a pressure ratio in (p_cr … PR_LIN] (isentropic, 6-6)."""
+    lpr = log(pr)  # noqa: F821
+    return sqrt(fmax(2.0 * g / (g - 1.0)  # noqa: F821
+                     * (exp(2.0 / g * lpr) - exp((g + 1.0) / g * lpr)), 1e-14))  # noqa: F821
+
+
 def _throttle_flow(p, thr, pm):
-    """Compressible orifice flow [kg/s] at plate angle ``thr`` [deg], manifold ``pm`` [Pa]."""
+    """Compressible orifice flow [kg/s] at plate angle ``thr`` [deg], manifold ``pm`` [Pa].
+
+    Choked below the critical pressure ratio; above ``PR_LIN`` (0.98) Ψ goes linearly to zero
+    at P_m = p_0 (and negative beyond: back-flow), which keeps the slope finite — the isentropic
+    Ψ has an infinite slope at p_0, an unbounded stiffness of the manifold near WOT.
+    """
     area = p[P_THR_C0] + thr * (p[P_THR_C1] + thr * (p[P_THR_C2] + thr * p[P_THR_C3]))
     area = fmax(area, p[P_THR_AMIN])  # noqa: F821
     g = p[P_GAMMA]
-    pr = fmin(fmax(pm / p[P_P0], p[P_PCR]), 1.0)  # noqa: F821 - choked below the critical ratio
-    lpr = log(pr)  # noqa: F821
-    psi2 = 2.0 * g / (g - 1.0) * (exp(2.0 / g * lpr) - exp((g + 1.0) / g * lpr))  # noqa: F821
-    return area * p[P_P0] / sqrt(p[P_R] * p[P_T0]) * sqrt(fmax(psi2, 1e-14))  # noqa: F821
+    pr = pm / p[P_P0]
+    pr_c = fmin(fmax(pr, p[P_PCR]), PR_LIN)  # noqa: F821 - choked below the critical ratio
+    psi_lin = _psi(PR_LIN, g)
+    psi = _psi(pr_c, g) - fmax(pr - PR_LIN, 0.0) * psi_lin / (1.0 - PR_LIN)  # noqa: F821
+    return area * p[P_P0] / sqrt(p[P_R] * p[P_T0]) * psi  # noqa: F821
 
 
 def _actuator(x0, cmd, t, tau, rate):
@@ -169,7 +183,7 @@ def _implicit_stage(p, base, hg, act, rpm, work):
         d1, _c1, _q1 = _rhs(p, pm + 1.0, act, rpm, work)
         res = pm - base - hg * d0
         pm = pm - res / (1.0 - hg * (d1 - d0))
-        pm = fmin(fmax(pm, 0.02 * p[P_P0]), 1.05 * p[P_P0])  # noqa: F821
+        pm = fmin(fmax(pm, 0.02 * p[P_P0]), 1.2 * p[P_P0])  # noqa: F821
     _d, mc, mt = _rhs(p, pm, act, rpm, work)
     return (pm - base) / hg, mc, mt
 
@@ -243,7 +257,8 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
     y[11] = m_thr / dt_cycle * 3600.0
 
 
-_DEFINITION = (_net, _throttle_flow, _actuator, _actuators, _rhs, _implicit_stage, _cycle_map)
+_DEFINITION = (_net, _psi, _throttle_flow, _actuator, _actuators, _rhs, _implicit_stage,
+               _cycle_map)
 
 
 def _instantiate(namespace: dict) -> dict:
@@ -265,7 +280,7 @@ def _numba_forms():
         "P_THR_C3", "P_THR_AMIN", "P_TAU_THR", "P_RATE_THR", "P_TAU_ICL", "P_RATE_ICL",
         "P_TAU_ECL", "P_RATE_ECL", "P_CMV_RATE", "P_INERTIA", "P_LOAD_KIND", "P_LOAD_C2",
         "P_N_CYL", "P_FUEL_AIR", "P_N_SUB", "P_NET_AIR", "P_NET_TQ", "P_NET_XRES",
-        "P_NET_BSFC", "P_NET_NOX", "P_PCR", "LOAD_DYNO", "SDIRK_GAMMA")}}
+        "P_NET_BSFC", "P_NET_NOX", "P_PCR", "LOAD_DYNO", "SDIRK_GAMMA", "PR_LIN")}}
     compiled = {}
     for f in _DEFINITION:  # in dependency order: each sees the compiled ones before it
         fn = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__)
@@ -440,7 +455,7 @@ class ControlOrientedModel:
         ns = {"tanh": ca.tanh, "sqrt": ca.sqrt, "fmin": ca.fmin, "fmax": ca.fmax, "exp": ca.exp,
               "log": ca.log, "fabs": ca.fabs,
               **{k: v for k, v in globals().items()
-                 if k.startswith("P_") or k in ("LOAD_DYNO", "SDIRK_GAMMA")}}
+                 if k.startswith("P_") or k in ("LOAD_DYNO", "SDIRK_GAMMA", "PR_LIN")}}
         forms = _instantiate(ns)
         x = ca.SX.sym("x", N_X)
         u = ca.SX.sym("u", N_U)
