@@ -3,7 +3,12 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench tables sensor-data clean
+.PHONY: demo test test-slow lint bench tables sensor-data com-data clean
+
+# Modules whose docstring examples run as doctests in CI (the public API and physics/).
+DOCTEST_MODULES := src/enginecal/__init__.py src/enginecal/errors.py src/enginecal/io.py \
+	src/enginecal/constants.py src/enginecal/estimator.py src/enginecal/sim/api.py \
+	src/enginecal/physics src/enginecal/engines
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)
@@ -16,10 +21,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks scripts
-	$(VENV)/bin/pytest -q -m "not slow"
+	$(VENV)/bin/pytest -q -m "not slow" --durations=10 --doctest-modules tests $(DOCTEST_MODULES)
 
 test-slow: $(STAMP)
-	$(VENV)/bin/pytest -q -m slow
+	$(VENV)/bin/pytest -q -m slow --durations=10
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_cylinder.py
@@ -27,6 +32,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_testcell.py
 	$(PY) benchmarks/bench_campaign.py
 	$(PY) benchmarks/bench_surrogate.py
+	$(PY) benchmarks/bench_calibration.py
+	$(PY) benchmarks/bench_transient.py
 
 # Regenerates src/enginecal/physics/data/ from Cantera's NASA data (offline; needs cantera).
 tables: $(STAMP)
@@ -37,6 +44,10 @@ tables: $(STAMP)
 # src/enginecal/sensors/data/ (about an hour on 2 cores; resumes if interrupted).
 sensor-data: $(STAMP)
 	$(PY) scripts/build_sensor_data.py
+
+# Regenerates the bundled control-oriented model of the default engine (src/enginecal/control/data/).
+com-data: $(STAMP)
+	$(PY) scripts/build_com_data.py
 
 clean:
 	rm -rf $(VENV) work .pytest_cache

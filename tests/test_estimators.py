@@ -114,6 +114,55 @@ def _set_first_weight(d: Any, value: float) -> bool:
     return False
 
 
+def _cov():
+    from enginecal.sensors.cov import CovEstimator
+
+    return CovEstimator()
+
+
+def _cov_table(n: int = 60, seed: int = 2) -> dict:
+    """ln COV linear in burn duration and MAP per CMV position (the law of eqs. 4-21/4-22)
+    plus candidates the backward elimination must drop."""
+    rng = np.random.default_rng(seed)
+    cols: dict[str, list] = {k: [] for k in ("cov_imep_pct", "burn_10_90_deg", "spark_btdc",
+                                              "map_kpa", "rpm", "overlap_deg", "cmv")}
+    for cmv, (b0, b1, b2) in {"unblocked": (-1.0, 0.08, 0.010),
+                              "blocked": (-0.8, 0.06, 0.012)}.items():
+        burn, mp = rng.uniform(12, 35, n), rng.uniform(30, 90, n)
+        cols["cov_imep_pct"] += list(np.exp(b0 + b1 * burn + b2 * mp + rng.normal(0, 0.1, n)))
+        cols["burn_10_90_deg"] += list(burn)
+        cols["map_kpa"] += list(mp)
+        cols["spark_btdc"] += list(rng.uniform(10, 40, n))
+        cols["rpm"] += list(rng.uniform(1000, 3000, n))
+        cols["overlap_deg"] += list(rng.uniform(-20, 40, n))
+        cols["cmv"] += [cmv] * n
+    return {k: np.asarray(v, dtype=object if k == "cmv" else float) for k, v in cols.items()}
+
+
+def _cov_equations(d: dict) -> dict:
+    return d["state"]["equations"]
+
+
+def _cov_corrupt_shape(d: dict) -> int:
+    """A domain interval with one end missing (the saved ranges disagree with [lo, hi])."""
+    hits = 0
+    for eq in _cov_equations(d).values():
+        for rng_ in eq["domain"].values():
+            rng_.pop()
+            hits += 1
+    return hits
+
+
+def _cov_poison_file(d: dict) -> bool:
+    _cov_equations(d)["unblocked"]["intercept"] = float("nan")
+    return True
+
+
+def _cov_poison(est) -> bool:
+    est.equations_["unblocked"]["intercept"] = float("nan")
+    return True
+
+
 @dataclass(frozen=True)
 class Case:
     """One estimator under test: a factory of the unfitted estimator and of its table.
@@ -142,7 +191,8 @@ CASES = [
     Case("mlp", _mlp, _mlp_table),
     Case("maf_sensor", _maf, _maf_table, min_in_domain=0.97),
     Case("burn_sensor", _burn, _burn_table, min_in_domain=0.97),
-    # the lead adds: Case("cov", _cov, _cov_table),
+    Case("cov", _cov, _cov_table, corrupt_shape=_cov_corrupt_shape,
+         poison_file=_cov_poison_file, poison=_cov_poison),
 ]
 
 

@@ -11,6 +11,7 @@ The public API, for ``import enginecal as ec``::
 
     model = ec.MLPSurrogate(hidden=(8, 8)).fit(table, "air_flow_kg_per_h")
     maf = ec.MafSensor.load(path)                    # virtual sensors share one interface
+    cov = ec.CovEstimator().fit(stability_table)     # COV of IMEP (chapter 4)
 
 Names are imported on first use, so ``import enginecal`` stays fast (the simulator compiles
 numba kernels, the surrogates load onnx only when asked). See docs/index.md.
@@ -57,6 +58,15 @@ _EXPORTS: dict[str, str] = {
     "MLPSurrogate": "enginecal.surrogate.mlp",
     "MafSensor": "enginecal.sensors.maf",
     "BurnDurationSensor": "enginecal.sensors.burn",
+    "CovEstimator": "enginecal.sensors.cov",
+    # calibration maps (chapter 5)
+    "calibrate": "enginecal.calibration",
+    "export_maps": "enginecal.calibration",
+    # transient engine and control-oriented model (chapter 6)
+    "TransientEngine": "enginecal.sim.transient",
+    "ControlOrientedModel": "enginecal.control.com",
+    "load_com": "enginecal.control.com",
+    "load_scenario": "enginecal.control.scenario",
 }
 
 __all__ = ["__version__", *sorted(_EXPORTS)]

@@ -133,7 +133,9 @@ def _sections(model: BaseModel, path: str = "") -> list[tuple[str, BaseModel]]:
 
 def test_every_field_of_every_section_has_a_source(spec: EngineSpec) -> None:
     sections = _sections(spec)
-    assert len(sections) == 12  # 10 sections + valves.intake + valves.exhaust (in [valves])
+    # 10 sections + valves.intake + valves.exhaust (in [valves]) + the transient plant's
+    # [actuators], [driveline], [vehicle] (issue 13; sourced defaults when absent from the TOML)
+    assert len(sections) == 15
     checked = 0
     for path, section in sections:
         fields = [n for n in type(section).model_fields if n != "sources"]

@@ -120,7 +120,8 @@ def test_a_section_added_with_defaults_keeps_the_spec_hash() -> None:
 
     class Bigger(EngineSpec):
         extra: Extra = Field(default_factory=Extra)
-        _hash_if_not_default: ClassVar[tuple[str, ...]] = ("extra",)
+        _hash_if_not_default: ClassVar[tuple[str, ...]] = (*EngineSpec._hash_if_not_default,
+                                                           "extra")
 
     import tomllib
 
@@ -131,3 +132,29 @@ def test_a_section_added_with_defaults_keeps_the_spec_hash() -> None:
     assert Bigger.model_validate(raw).spec_hash() == base  # written out, still the default
     raw["extra"] = {"inertia_kg_m2": 0.2}
     assert Bigger.model_validate(raw).spec_hash() != base
+
+
+def test_transient_sections_are_optional_and_count_in_the_hash_only_when_changed() -> None:
+    """[actuators], [driveline], [vehicle] (issue 13): sourced defaults when absent, the spec
+    hash of the bundled data unchanged, a changed value is a different engine, bad keys are one
+    line."""
+    import tomllib
+
+    from enginecal.engines import EngineSpec, EngineSpecError, default_engine_text
+
+    raw = tomllib.loads(default_engine_text())
+    base = EngineSpec.model_validate(raw)
+    assert base.actuators.icl_time_constant_s > 0 and base.vehicle.mass_kg > 0
+    assert base.actuators.sources and base.vehicle.sources  # defaults carry their sources
+    raw["actuators"] = {"icl_time_constant_s": 0.25,
+                        "sources": {"icl_time_constant_s": "measured on our phaser"}}
+    changed = EngineSpec.model_validate(raw)
+    assert changed.actuators.icl_time_constant_s == 0.25
+    assert changed.actuators.sources["icl_time_constant_s"] == "measured on our phaser"
+    assert changed.spec_hash() != base.spec_hash()
+    raw["actuators"] = {"icl_time_constant": 0.25}
+    with pytest.raises((EngineSpecError, ValueError)) as err:
+        from enginecal.engines.loader import engine_from_dict
+
+        engine_from_dict(raw)
+    assert "actuators" in str(err.value) and "\n" not in str(err.value).strip()

@@ -60,6 +60,7 @@ from enginecal.cli import (
     simulate,
     stability,
     surrogate,
+    transient,
 )
 from enginecal.engines.spec import EngineSpecError, format_validation_error
 from enginecal.errors import USER_ERROR_EXIT_CODE, one_line
@@ -114,7 +115,7 @@ def _root(
 
 
 for _stage in (engine, simulate, analyze, combustion, doe, surrogate, sensor, stability,
-               calibrate, demo):
+               calibrate, transient, demo):
     app.add_typer(_stage.app)
 
 

@@ -30,7 +30,7 @@ import math
 from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
-from pydantic import ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
 from enginecal.constants import J_PER_MJ, M3_PER_L, M_PER_MM, PA_PER_KPA
 from enginecal.engines.errors import (
@@ -57,6 +57,7 @@ from enginecal.engines.fields import (
     interp,
     spec_field,
 )
+from enginecal.engines.sections_transient import Actuators, Driveline, Vehicle
 
 __all__ = [
     "Chamber",
@@ -1118,6 +1119,10 @@ class EngineSpec(Section):
     friction: Friction
     combustion: Combustion
     variability: Variability
+    # transient plant (docs/design.md §6.1, §6.7): optional in the TOML, sourced defaults
+    actuators: Actuators = Field(default_factory=Actuators)
+    driveline: Driveline = Field(default_factory=Driveline)
+    vehicle: Vehicle = Field(default_factory=Vehicle)
 
     @field_validator("name")
     @classmethod
@@ -1219,7 +1224,7 @@ class EngineSpec(Section):
             )
         return issues
 
-    _hash_if_not_default: ClassVar[tuple[str, ...]] = ()
+    _hash_if_not_default: ClassVar[tuple[str, ...]] = ("actuators", "driveline", "vehicle")
     """Top-level sections added after data were stamped with spec hashes (e.g. the transient
     ``[actuators]``, ``[driveline]``, ``[vehicle]``): while such a section equals its default it
     is left out of :meth:`spec_hash`, so adding it keeps every existing hash."""

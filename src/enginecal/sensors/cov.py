@@ -378,6 +378,14 @@ class CovEstimator(Estimator):
     def _to_state(self) -> dict[str, Any]:
         from enginecal.io import json_safe
 
+        # The same checks as on load: json_safe would write a NaN coefficient as null, and
+        # the saved model would be broken (a model with non-finite numbers is never saved).
+        check = CovEstimator.__new__(CovEstimator)
+        check.cam_reference = self.cam_reference
+        try:
+            check._set_equations(self.equations_)
+        except EnginecalError as exc:
+            raise bad("model", "not saved", str(exc)) from None
         return {"equations": json_safe(self.equations_),
                 "form": "cov_imep_pct = exp(intercept + sum(coefficients[x] * x))",
                 "source": "dissertation ch. 4, eqs. (4-16), (4-21), (4-22)"}
