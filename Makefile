@@ -21,10 +21,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks scripts
-	$(VENV)/bin/pytest -q -m "not slow" --durations=10 --doctest-modules tests $(DOCTEST_MODULES)
+	$(VENV)/bin/pytest -q -n 2 --dist loadfile -m "not slow and not timing" --durations=10 \
+		--doctest-modules tests $(DOCTEST_MODULES)
 
 test-slow: $(STAMP)
-	$(VENV)/bin/pytest -q -m slow --durations=10
+	$(VENV)/bin/pytest -q -m "slow or timing" --durations=10
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_cylinder.py

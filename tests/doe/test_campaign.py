@@ -104,6 +104,7 @@ def test_sigkill_mid_campaign_then_resume_gives_every_row_once(tmp_path, spec):
     assert status["finished"] + status["failed"] == 10 and status["pending"] == 0
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_the_local_pool_and_survives_a_lost_worker(tmp_path, spec):
     import threading
 

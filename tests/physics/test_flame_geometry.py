@@ -526,6 +526,7 @@ def test_table_rejects_non_uniform_grid(default_table):
 
 
 @pytest.mark.slow
+@pytest.mark.timing
 def test_default_build_time(default_chamber):
     build_flame_table(default_chamber, n_xp=3)  # numba cache / JIT warm-up
     t0 = time.perf_counter()

@@ -521,6 +521,7 @@ def _bench(data, t0, dt, nt, lnp0, dlnp, np_, n):
 
 
 @pytest.mark.slow
+@pytest.mark.timing
 def test_burned_u_r_cost_under_100_ns(table):
     a = table.at_phi(1.0).args
     _bench(*a, 10)

@@ -328,6 +328,7 @@ def test_cli_bad_input_one_line_errors(tmp_path):
 # --------------------------------------------------------------------------- collector
 
 
+@pytest.mark.slow
 def test_collector_columns_and_failure_rows(tmp_path):
     """Two points: one real (4 cycles), one whose cams are outside the phasing range (fails
     at validation, recorded as a row with ok = False; the collection goes on)."""

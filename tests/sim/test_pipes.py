@@ -207,6 +207,7 @@ def test_blocked_joint_steady_flow_matches_orifice_formula(p_res):
 
 # ---------------------------------------------------------------- throughput (measurement)
 @pytest.mark.slow
+@pytest.mark.timing
 def test_throughput_cell_updates_per_second():
     """Prints the measured speed; fails only far below the ≥ 1e7 cell-updates/s target."""
     b = G.NetworkBuilder()

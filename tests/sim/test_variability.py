@@ -51,12 +51,14 @@ def test_mid_load_cov_in_the_published_range(engine):
     assert 0.85 < r.summary["lnv_imep"] < 1.0
 
 
+@pytest.mark.slow
 def test_cov_rises_toward_idle(engine, light_load):
     idle = run_test_cell(engine, OperatingPoint(rpm=800, throttle_dia_cm=0.5, spark_btdc=15.0),
                          seed=3)
     assert idle.summary["cov_imep_pct"] > 1.5 * light_load[0].summary["cov_imep_pct"]
 
 
+@pytest.mark.slow
 def test_cov_rises_with_overlap_and_falls_with_blocked_cmv(light_load):
     unb, blk, ovl = (r.summary["cov_imep_pct"] for r in light_load)
     assert 1.0 < unb < 5.0
@@ -64,6 +66,7 @@ def test_cov_rises_with_overlap_and_falls_with_blocked_cmv(light_load):
     assert blk < unb  # faster burn with the blocked CMV (Figs. 4-3, 4-4)
 
 
+@pytest.mark.slow
 def test_traces_have_the_measured_long_form(tmp_path, engine, light_load):
     r = light_load[0]
     path = write_test_cell(r, tmp_path / "cell.parquet")

@@ -38,6 +38,7 @@ from enginecal.calibration.optimize import CellResult, fixed_cam_bsfc, optimise_
 from enginecal.calibration.problem import Bounds, CalibrationModels
 from enginecal.calibration.smooth import RateLimits, smooth_maps
 from enginecal.errors import bad
+from enginecal.io import json_safe
 
 __all__ = ["MAP_COLUMNS", "OBJECTIVES", "CalibrationResult", "calibrate", "parse_axis",
            "read_maps"]
@@ -173,8 +174,8 @@ class CalibrationResult:
         summary = self.summary()
         paths = {"maps": write_table(maps, self.table, "--out",
                                      metadata={"enginecal.calibration":
-                                               json.dumps(_jsonable(summary))})}
-        paths["summary"] = write_json(d / "calibration.json", _jsonable(summary),
+                                               json.dumps(json_safe(summary))})}
+        paths["summary"] = write_json(d / "calibration.json", json_safe(summary),
                                       format="enginecal.calibration.summary", version=1,
                                       field="--out")
         if figures:
@@ -192,12 +193,6 @@ def _mean(a: np.ndarray) -> float | None:
 def _max(a: np.ndarray) -> float | None:
     a = a[np.isfinite(a)]
     return float(a.max()) if a.size else None
-
-
-def _jsonable(x: Any) -> Any:
-    from enginecal.io import json_safe
-
-    return json_safe(x)
 
 
 def _auto_ratio(cells: list[tuple[float, float]], fuel: dict, limit: float,
