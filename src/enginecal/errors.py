@@ -77,6 +77,19 @@ class EnginecalError(ValueError):
         What would be accepted ("0.03 to 0.2 m", "one of csv, parquet").
     raw : bool
         ``value`` is already formatted text (e.g. ``"missing column"``): shown as given.
+
+    The CLI prints ``str(err)`` and exits 2; checked in tests/cli/test_main.py and the bad-input
+    tests of every command (tests/cli/test_*_bad_input.py), conventions in
+    docs/conventions.md.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> err = ec.EnginecalError("--rpm", "90000", "500 to 7000 rev/min")
+    >>> str(err), err.field, isinstance(err, ValueError)
+    ('--rpm: 90000: 500 to 7000 rev/min', '--rpm', True)
+    >>> ec.EnginecalError.many(["a: 1: x", "b: 2: y"]).lines
+    ['a: 1: x', 'b: 2: y']
     """
 
     def __init__(self, field: str, value: Any = "", allowed: str = "", *, raw: bool = True):
@@ -106,7 +119,29 @@ class EnginecalError(ValueError):
 
 
 class NotFittedError(EnginecalError, AttributeError):
-    """An estimator used before :meth:`fit` (or :meth:`load`), as scikit-learn's."""
+    """An estimator used before :meth:`fit` (or :meth:`load`), as scikit-learn's.
+
+    Both an :class:`EnginecalError` (the CLI prints it as one line, exit 2) and an
+    ``AttributeError`` (as scikit-learn's ``NotFittedError``).
+
+    Parameters
+    ----------
+    name : str
+        The estimator's class name (the error's ``field``).
+    what : str
+        The method that was called (``predict``, ``save``, ...).
+
+    Checked in tests/test_estimators.py (every estimator raises it before ``fit``).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> err = ec.NotFittedError("MafSensor")
+    >>> str(err)
+    'MafSensor: not fitted: call fit (or load a saved one) before predict'
+    >>> isinstance(err, AttributeError), isinstance(err, ValueError)
+    (True, True)
+    """
 
     def __init__(self, name: str, what: str = "predict"):
         super().__init__(name, "not fitted", f"call fit (or load a saved one) before {what}")

@@ -77,6 +77,29 @@ class Estimator:
     Class attributes a subclass sets: ``_format`` (the saved file's ``format``, e.g.
     ``"enginecal.sensor.burn"``), ``_version`` (its version) and ``_fitted_attr`` (a learned
     attribute whose presence means "fitted").
+
+    Methods (units are those of the subclass's columns, e.g. ``map_kpa`` [kPa]):
+    ``fit(table)`` returns ``self``; ``predict(X)`` an array of shape (N,) in the output's
+    unit; ``predict_gradient(X)`` shape (N, len(``input_names_``)), output unit per input
+    unit; ``in_domain(X)`` a bool array; ``save(path)`` the written ``Path``;
+    ``load(path)`` the estimator. Unfitted use raises :class:`~enginecal.errors.NotFittedError`.
+
+    Checked in tests/test_estimators.py, the conformance test every subclass passes (fit
+    returns self, predict on tables / mappings / pyarrow / pandas agree, gradients match
+    central differences, save/load round trips exactly, non-finite numbers are never saved);
+    the contract is described in docs/estimators.md.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> model = ec.MLPSurrogate(hidden=(8, 8))
+    >>> model.is_fitted(), model.get_params()["hidden"]
+    (False, (8, 8))
+    >>> try:
+    ...     model.predict({"rpm": 2000.0})
+    ... except ec.NotFittedError as err:
+    ...     print(err)
+    MLPSurrogate: not fitted: call fit (or load a saved one) before predict
     """
 
     _format: ClassVar[str] = "enginecal.estimator"

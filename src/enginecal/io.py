@@ -417,11 +417,38 @@ def read_table(path: str | os.PathLike[str], field: str = "data", *,
         Name of the input in error messages (``--data``, ``traces``).
     columns : sequence of str, optional
         Columns that must be present ("missing column" otherwise).
+    allowed : sequence of str
+        Formats accepted (of ``csv``, ``parquet``, ``mdf``).
 
     Returns
     -------
     dict of str to numpy.ndarray
-        Numeric columns as float/int arrays, text columns as object arrays.
+        Numeric columns as float/int arrays, text columns as object arrays (units as the
+        column names say: ``map_kpa`` [kPa], ``crank_deg`` [deg], ...; none are converted).
+
+    Raises
+    ------
+    EnginecalError
+        One line naming ``field``: a missing, empty, binary, truncated or unreadable file, an
+        unknown extension, a missing column.
+
+    Checked in tests/analysis/test_io.py and tests/analysis/test_reader_bad_input.py (the
+    MDF4 round trip equals the Parquet one; malformed files give one-line errors).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import enginecal as ec
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> d = pathlib.Path(tmp.name)
+    >>> _ = ec.write_table(d / "runs.csv", {"map_kpa": [45.5, 60.0], "cmv": ["blocked", "x"]})
+    >>> cols = ec.read_table(d / "runs.csv", columns=["map_kpa"])
+    >>> cols["map_kpa"].tolist(), cols["cmv"].tolist()
+    ([45.5, 60.0], ['blocked', 'x'])
+    >>> ec.read_table(d / "runs.csv", columns=["rpm"])
+    Traceback (most recent call last):
+    enginecal.errors.EnginecalError: rpm: missing column: data has cmv, map_kpa
+    >>> tmp.cleanup()
     """
     fmt = table_format(path, field, allowed)
     p = check_input_file(path, field)
@@ -465,7 +492,50 @@ def write_table(path: str | os.PathLike[str], table: Any, field: str = "out", *,
                 metadata: Mapping[str, str] | None = None) -> Path:
     """Write a table (dict of columns, pyarrow Table, pandas DataFrame) to ``.parquet``,
     ``.csv`` or ``.mf4`` atomically. Parquet keeps ``metadata`` as file metadata; MDF4 writes
-    one channel group with the row index as master channel (text columns as strings)."""
+    one channel group with the row index as master channel (text columns as strings).
+
+    Parameters
+    ----------
+    path : path-like
+        Output file; the extension picks the format (``.parquet``/``.pq``, ``.csv``,
+        ``.mf4``/``.mdf``). Its directory must exist.
+    table : dict of columns, pyarrow.Table or pandas.DataFrame
+        Columns of one common length; values are written as given (units stay in the column
+        names).
+    field : str
+        Name of the output in error messages (``--out``).
+    metadata : mapping of str to str, optional
+        Key/value file metadata (Parquet only).
+
+    Returns
+    -------
+    pathlib.Path
+        The written file. It appears complete or not at all (temporary file + rename); an
+        existing file is replaced only on success.
+
+    Raises
+    ------
+    EnginecalError
+        One line: unknown extension, missing or unwritable directory, ragged columns.
+
+    The readers of the files it writes are checked in tests/analysis/test_io.py (round trips)
+    and the CLI's outputs in tests/cli/test_surrogate_bad_input.py.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import enginecal as ec
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> d = pathlib.Path(tmp.name)
+    >>> ec.write_table(d / "runs.parquet", {"rpm": [1000.0, 2000.0]}).name
+    'runs.parquet'
+    >>> try:
+    ...     ec.write_table(d / "runs.txt", {"rpm": [1000.0]})
+    ... except ec.EnginecalError as err:
+    ...     print(err.field, "|", err.allowed)
+    out | unknown extension '.txt': use .csv, .parquet, .pq, .mf4, .mdf
+    >>> tmp.cleanup()
+    """
     fmt = table_format(path, field)
     import pyarrow as pa
 

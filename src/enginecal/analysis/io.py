@@ -201,6 +201,36 @@ def read_pressure_file(
     -------
     dict
         ``cycle`` (int64), ``crank_deg`` [deg] and ``pressure_pa`` [Pa] arrays.
+
+    Raises
+    ------
+    EnginecalError
+        One line: a missing, empty, binary or truncated file, a missing column or channel, a
+        bad unit, non-finite values, fewer than ``min_cycles`` cycles.
+
+    Checked in tests/analysis/test_io.py and tests/analysis/test_reader_bad_input.py: CSV,
+    Parquet and MDF4 read the same, other column names and units are converted, malformed and
+    truncated files are one-line errors.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import numpy as np
+    >>> import enginecal as ec
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> f = pathlib.Path(tmp.name) / "trace.csv"
+    >>> th = np.arange(-360.0, 360.0, 1.0)
+    >>> _ = ec.write_table(f, {"cycle": np.repeat([1, 2], th.size), "crank_deg": np.tile(th, 2),
+    ...                        "pressure_kpa": np.full(2 * th.size, 100.0)})
+    >>> rec = ec.read_pressure_file(f)
+    >>> sorted(rec), float(rec["pressure_pa"][0])
+    (['crank_deg', 'cycle', 'pressure_pa'], 100000.0)
+    >>> try:
+    ...     ec.read_pressure_file(f, min_cycles=3)
+    ... except ec.EnginecalError as err:
+    ...     print(err)
+    cycle: 2 cycles: at least 3 cycles are needed for cycle statistics
+    >>> tmp.cleanup()
     """
     path = Path(path)
     scale = _unit_scale(pressure_unit) if pressure_unit is not None else None

@@ -394,6 +394,56 @@ def analyze_cycles(cycle, crank_deg, pressure_pa, geometry: CylinderGeometry, *,
     ``motored_cycles`` (cycles without combustion), ``incomplete_cycles`` and
     ``dropped_cycles`` (with ``drop_incomplete``, cycles with fewer samples than the median
     cycle are left out of ``per_cycle`` and of every statistic; their numbers are listed).
+
+    Parameters
+    ----------
+    cycle : array_like of int
+        Cycle number of each sample.
+    crank_deg : array_like of float
+        Crank angle of each sample [deg, 0 = firing TDC, −360..360], uniform within a cycle
+        (docs/conventions.md; a 0..720 record takes ``tdc_offset_deg``).
+    pressure_pa : array_like of float
+        Cylinder pressure of each sample [Pa].
+    geometry : CylinderGeometry
+        Bore, stroke, rod length [m] and compression ratio [-] (``CylinderGeometry.from_spec``
+        for an engine spec).
+    drop_incomplete : bool
+        Leave out cycles with fewer samples than the median cycle (default True).
+    **kw
+        Passed to :func:`analyze_cycle`: ``gamma`` (heat-release γ, > 1), ``polytropic_n``
+        (Rassweiler–Withrow index, > 1), ``tdc_offset_deg`` [deg], ``peg`` and ``map_pa``
+        [Pa], ``spark_deg`` [deg, negative before TDC], ``peg_polytropic_n``,
+        ``motored_pressure_ratio``.
+
+    Returns
+    -------
+    per_cycle : list of dict
+        :func:`analyze_cycle` results (IMEP [kPa], burn angles [deg], peak pressure [bar],
+        ...) with a ``cycle`` key.
+    summary : dict
+        The keys above: means in the per-cycle units, ``cov_imep_pct`` [%], ``lnv_imep`` [-].
+
+    Checked in tests/analysis/test_pressure.py against analytic cases (docs/physics.md §11):
+    the IMEP of an ideal cycle, the MFB of a Wiebe burn recovered, COV and LNV of known
+    cycles, pegging and TDC offsets recovered.
+
+    Examples
+    --------
+    A motored polytropic trace p V^1.3 = const: no work, peak pressure p₀ r_c^1.3.
+
+    >>> import numpy as np
+    >>> import enginecal as ec
+    >>> from enginecal.analysis.pressure import CylinderGeometry
+    >>> geo = CylinderGeometry(bore_m=0.0875, stroke_m=0.101, conrod_m=0.1575,
+    ...                        compression_ratio=9.4)
+    >>> th = np.arange(-360.0, 360.0, 1.0)
+    >>> p = 1e5 * (geo.volume_m3(th).max() / geo.volume_m3(th)) ** 1.3
+    >>> per_cycle, s = ec.analyze_cycles(np.repeat([1, 2], th.size), np.tile(th, 2),
+    ...                                  np.tile(p, 2), geo)
+    >>> s["cycles"], s["motored_cycles"], abs(s["imep_net_mean_kpa"]) < 1e-6
+    (2, 2, True)
+    >>> round(s["peak_pressure_mean_bar"], 1), round(9.4 ** 1.3, 1)
+    (18.4, 18.4)
     """
     cyc = np.asarray(cycle).ravel()
     th = np.asarray(crank_deg, dtype=float).ravel()

@@ -420,8 +420,50 @@ def export_maps(maps: Any, fmt: str, out: str | os.PathLike[str], *,
         table (dict of columns).
     objective : str, optional
         ``fuel`` or ``fuel+stability``; default ``fuel+stability`` when the table has it.
+    fmt : {"dcm", "cdfx", "csv"}
+        DCM 2.0, ASAM CDF 2.0 (CDFX) or one CSV row per cell.
+    out : path-like
+        Output file (``.dcm``; ``.cdfx`` / ``.xml``; ``.csv``); never one of the inputs.
     labels : path or dict, optional
         Labels TOML (overrides the bundled one key by key) or a dict from :func:`load_labels`.
+
+    Returns
+    -------
+    pathlib.Path
+        The written file (atomic). It holds the maps over rpm [rev/min] × BMEP [kPa] of CMV
+        (0 = unblocked, 1 = blocked), ICL [deg ATDC], ECL [deg BTDC], spark [deg BTDC], bsfc
+        [g/kWh], COV of IMEP [%] and a validity map, with the units of the labels; cells
+        without a set point are NaN (or the labels' marker) and left out of the CSV.
+
+    Raises
+    ------
+    EnginecalError
+        One line: an unknown format or objective, an unreadable maps file, bad labels, an
+        output equal to the input or with the wrong suffix.
+
+    Checked in tests/calibration/test_export.py: DCM round trips through our reader and the
+    independent ``dcmreader``, CDFX round trips, CSV leaves out cells without set points,
+    user labels override the bundled ones (docs/design.md §6.6).
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import enginecal as ec
+    >>> table = {"objective": ["fuel", "fuel"], "rpm": [2000.0, 3000.0],
+    ...          "bmep_kpa": [200.0, 200.0], "in_domain": [True, True],
+    ...          "cmv": ["unblocked", "blocked"], "icl_atdc": [115.0, 120.0],
+    ...          "ecl_btdc": [111.0, 105.0], "spark_btdc": [28.0, 26.0],
+    ...          "bsfc_g_per_kwh": [330.0, 310.0], "cov_imep_pct": [1.5, 1.2]}
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> out = ec.export_maps(table, "csv", pathlib.Path(tmp.name) / "maps.csv")
+    >>> print(out.read_text().splitlines()[1])
+    2000,200,0,115,111,28,330,1.5
+    >>> try:
+    ...     ec.export_maps(table, "xls", pathlib.Path(tmp.name) / "maps.xls")
+    ... except ec.EnginecalError as err:
+    ...     print(err)
+    --format: 'xls': one of dcm, cdfx, csv
+    >>> tmp.cleanup()
     """
     from enginecal.calibration.maps import read_maps
     from enginecal.io import atomic_write_text, check_output_path, write_table

@@ -248,6 +248,48 @@ def calibrate(models: CalibrationModels, rpm: Sequence[float], bmep_kpa: Sequenc
     fixed_cams : (icl_atdc, ecl_btdc), optional
         Cams of the fixed-cam reference engine (Fig. 5-16 a; e.g. the spec's defaults): its
         bsfc at the bsfc-best spark, unblocked CMV, is added per cell.
+    bounds : Bounds, optional
+        Search ranges of ICL, ECL [deg] and spark [deg BTDC] and the CMV positions tried.
+    n_candidates, n_starts, seed : int
+        Candidates screened and SQP starts per cell, seed of the candidates.
+    progress : callable, optional
+        ``progress(done, total)`` after each cell and CMV position.
+
+    Returns
+    -------
+    CalibrationResult
+        ``table``: one row per cell and objective (``objective``, ``rpm`` [rev/min],
+        ``bmep_kpa`` [kPa], ``cmv``, ``icl_atdc`` [deg ATDC], ``ecl_btdc`` [deg BTDC],
+        ``spark_btdc`` [deg BTDC], ``bsfc_g_per_kwh`` [g/kWh], ``cov_imep_pct`` [%],
+        ``map_kpa`` [kPa], ``burn_10_90_deg`` [deg CA], ``in_domain``, ``cov_ok``, smoothing
+        and solver columns); ``w_ratio`` [(g/kWh)/%] used, ``high_cov_cells``,
+        ``uncovered_cells``, ``stats``; :meth:`CalibrationResult.write` saves maps and
+        figures, :func:`export_maps` writes DCM / CDFX / CSV.
+
+    Raises
+    ------
+    EnginecalError
+        One line for an unknown objective or stability mode, a non-positive COV limit, a
+        negative ``w_ratio``, an empty grid or BMEP ≤ 0 (before any optimisation).
+
+    Checked in tests/calibration/test_maps.py (every cell and objective present, the auto
+    ratio is the smallest covering the high-COV cells, smoothed maps meet the rate limits
+    exactly, the fixed-cam reference is never better than the optimum) and
+    tests/calibration/test_optimize.py (each cell's optimum equals the global optimum of a
+    dense grid), on analytic stand-in models (docs/design.md §6.6).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> from enginecal.calibration.synthetic import synthetic_models
+    >>> models = synthetic_models()  # analytic stand-ins, not the engine
+    >>> res = ec.calibrate(models, [2000, 3000], [200, 400], objective="fuel",
+    ...                    n_candidates=32, n_starts=1, limits=None)  # doctest: +SKIP
+    >>> len(res.table["rpm"]), sorted(set(res.table["objective"].tolist()))  # doctest: +SKIP
+    (4, ['fuel'])
+    >>> ec.calibrate(models, [2000], [200], objective="power")
+    Traceback (most recent call last):
+    enginecal.errors.EnginecalError: objective: 'power': fuel, fuel+stability or both
     """
     t_start = time.perf_counter()
     if objective not in ("fuel", "fuel+stability", "both"):

@@ -338,7 +338,48 @@ class ControlOrientedModel:
 
     Build it with :func:`enginecal.control.com_fit.fit_com` or load a saved one with
     :func:`load_com`; :meth:`plant` gives a cycle-by-cycle plant with the interface of
-    :class:`enginecal.sim.transient.TransientEngine`.
+    :class:`enginecal.sim.transient.TransientEngine`. Equations in the module docstring and
+    docs/design.md §6.7.
+
+    Parameters
+    ----------
+    scalars : dict of str to float
+        Fitted and engine constants, units in their names: ``k_m_pa_per_kg`` (R T_m / V_m)
+        [Pa/kg], ``p_amb_pa`` [Pa], ``t_amb_k`` [K], ``r_j_per_kg_k`` [J/(kg K)], ``gamma``
+        [-], ``throttle_area_poly_m2`` (cubic in the plate angle) [m²],
+        ``engine_inertia_kg_m2`` [kg m²], actuator time constants [s] and rate limits
+        [deg/s], ``n_sub`` (SDIRK steps per cycle), ...
+    networks : dict of str to array
+        The five networks' weight blocks: ``air`` (cylinder air flow), ``torque``,
+        ``residual``, ``bsfc``, ``nox``.
+    info : dict, optional
+        Fit provenance (engine, rows, seed, ...), saved with the model.
+
+    Methods return: :meth:`step` ``(x_next, y)`` for state x = :data:`STATES` (``map_pa``
+    [Pa], ``throttle_deg`` [deg], ``icl_atdc``, ``ecl_btdc`` [deg], ``cmv`` [0..1], ``rpm``
+    [rev/min]) and input u = :data:`INPUTS` (commands [deg], spark [deg BTDC], load torque
+    [N m], dynamometer speed [rev/min]); y = :data:`OUTPUTS` (``torque_nm`` [N m],
+    ``map_kpa`` [kPa], ``residual_fraction`` [-], ``bsfc_g_per_kwh`` [g/kWh],
+    ``nox_g_per_s`` [g/s], ...). :meth:`simulate` stacks states (n+1, 6) and outputs (n,
+    len(OUTPUTS)); :meth:`steady_state` the equilibrium state; :meth:`casadi_function` the
+    symbolic form.
+
+    Checked in tests/control/test_com_forms.py (the numba and CasADi forms agree to 1e-9,
+    CasADi Jacobians are exact, the steady state is a fixed point, rotational energy balances,
+    wide-open-throttle steps stay bounded) and tests/control/test_com_validation.py (MAP
+    response time and steady torque against the high-fidelity transient engine).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> from enginecal.control.com import OUTPUTS
+    >>> com = ec.load_com()
+    >>> sorted(com.networks)
+    ['air', 'bsfc', 'nox', 'residual', 'torque']
+    >>> x = com.steady_state(2000, 20.0, 115.0, 111.0, 25.0)  # doctest: +SKIP
+    >>> x_next, y = com.step(x, [20.0, 115.0, 111.0, 25.0, 0.0, 0.0, 2000.0])  # doctest: +SKIP
+    >>> round(float(y[OUTPUTS.index("map_kpa")]))  # [kPa]  # doctest: +SKIP
+    75
     """
 
     def __init__(self, scalars: dict[str, float], networks: dict[str, np.ndarray],
@@ -487,7 +528,41 @@ class ControlOrientedModel:
 
 
 def load_com(path=None) -> ControlOrientedModel:
-    """A saved COM (default: the bundled one of the default engine)."""
+    """A saved COM (default: the bundled one of the default engine).
+
+    Parameters
+    ----------
+    path : path-like, optional
+        A JSON file written by :meth:`ControlOrientedModel.save` (header ``format =
+        "enginecal.control.com"``); None for the bundled COM of the 2.4 L I4.
+
+    Returns
+    -------
+    ControlOrientedModel
+        The model, ready to :meth:`~ControlOrientedModel.step`.
+
+    Raises
+    ------
+    EnginecalError
+        One line (field ``com``): a missing, unreadable or foreign file, a wrong header, an
+        incomplete COM.
+
+    The bundled COM is checked in tests/control/test_com_forms.py (it loads and agrees with
+    its CasADi form) and tests/control/test_com_validation.py (against the high-fidelity
+    transient engine, docs/design.md §6.7).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> com = ec.load_com()
+    >>> int(com.scalars["n_cylinders"]), round(com.scalars["p_amb_pa"])
+    (4, 101325)
+    >>> try:
+    ...     ec.load_com("no_such_com.json")
+    ... except ec.EnginecalError as err:
+    ...     print(err.field)
+    com
+    """
     from enginecal.io import read_json
 
     if path is None:

@@ -180,7 +180,48 @@ def bundled_scenarios() -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A bundled scenario by name, or a scenario TOML file; one-line errors."""
+    """A bundled scenario by name, or a scenario TOML file; one-line errors.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A name of :func:`bundled_scenarios` (``throttle_step_1500``, ``tip_in_3300``, ...) or a
+        UTF-8 ``.toml`` file with ``name``, ``[initial]`` (``rpm`` [rev/min], 500..7000;
+        ``throttle_deg`` [deg], 3..80, or ``bmep_kpa`` [kPa]; ``spark_btdc`` [deg BTDC],
+        0..50 or "mbt"; cams [deg]; ``cmv``), ``[load]`` (``dynamometer``, ``torque`` with
+        ``torque_nm`` [N m] or "balance", ``vehicle`` with ``gear``) and ``[[segment]]``
+        tables (``cycles`` or ``seconds`` [s], then the commands that change: throttle [deg],
+        cams [deg], spark [deg BTDC], CMV, ``torque_demand_nm`` [N m], ``load_torque_nm``
+        [N m], ``dyno_rpm`` [rev/min]).
+
+    Returns
+    -------
+    Scenario
+        The validated scenario (``initial``, ``load``, ``segments``); its cams are checked
+        against an engine with :meth:`Scenario.check_against`.
+
+    Raises
+    ------
+    EnginecalError
+        One line (field ``scenario`` or the offending key): unknown name, missing file,
+        invalid TOML, a value out of range, an unknown key.
+
+    Checked in tests/control/test_scenario.py (the bundled scenarios are valid, bad scenarios
+    are one-line errors, segments are applied in order); scenarios are described in
+    docs/design.md §6.7.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> sc = ec.load_scenario("cam_step_2000")
+    >>> sc.initial.rpm, sc.initial.throttle_deg, sc.load.kind, len(sc.segments)
+    (2000.0, 16.0, 'dynamometer', 4)
+    >>> try:
+    ...     ec.load_scenario("nope")
+    ... except ec.EnginecalError as err:
+    ...     print(err.field, "|", err.value)
+    scenario | nope
+    """
     text, source = None, str(name_or_path)
     p = Path(str(name_or_path))
     if p.suffix == ".toml" or p.exists():

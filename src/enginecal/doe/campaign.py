@@ -387,7 +387,16 @@ def run_campaign(plan, store_path: str | Path, spec: EngineSpec, *, workers: int
     workers : int, optional
         Local worker processes (default: all cores).
     timeout_s : float, optional
-        Per-run wall-clock limit [s]; default the run kind's ``default_timeout_s``.
+        Per-run wall-clock limit [s], finite and > 0; default the run kind's
+        ``default_timeout_s``.
+    allow_mismatch : bool
+        Resume a store written for another engine spec, plan or code version (default:
+        refused).
+    progress : bool
+        Show a progress bar (finished / failed runs, rate, ETA).
+    full_load_bmep : callable, optional
+        Full-load BMEP [kPa] at a speed [rev/min], for run kinds whose plans give the load in
+        percent of full load.
     scheduler, local_cluster, dask_client
         Dask distributed instead of the local pool: a scheduler address
         (``"tcp://HOST:PORT"``), a LocalCluster of ``local_cluster`` single-threaded worker
@@ -396,7 +405,39 @@ def run_campaign(plan, store_path: str | Path, spec: EngineSpec, *, workers: int
     Returns
     -------
     dict
-        ``finished``, ``failed``, ``pending``, ``failure_reasons``.
+        ``finished``, ``failed``, ``pending`` (run counts) and ``failure_reasons`` of the
+        store after the run; each run's inputs and outputs (docs/design.md §6.1 keys, in their
+        units) are in the store.
+
+    Raises
+    ------
+    EnginecalError
+        One line, before any run or store write: bad ``workers`` / ``timeout_s`` /
+        ``local_cluster``, an unknown run kind, rows the run kind refuses, a store that is not
+        ours or was written for another engine or plan.
+
+    Checked in tests/doe/test_campaign.py (every row stored once, resume without duplicates,
+    failed runs recorded with their reason, SIGKILL then resume, Dask matches the local pool)
+    and tests/doe/test_store.py; design in docs/design.md §6.3.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> import enginecal as ec
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> store = pathlib.Path(tmp.name) / "maf.sqlite"
+    >>> plan = ec.load_plan("maf").sample(4, seed=0)
+    >>> try:
+    ...     ec.run_campaign(plan, store, ec.load_engine(), workers=0)
+    ... except ec.EnginecalError as err:
+    ...     print(err)
+    workers: 0: a whole number, 1 to 256
+    >>> store.exists()
+    False
+    >>> status = ec.run_campaign(plan, store, ec.load_engine(), workers=2)  # doctest: +SKIP
+    >>> status["finished"] + status["failed"]  # doctest: +SKIP
+    4
+    >>> tmp.cleanup()
     """
     from enginecal.doe.store import RunStore, set_plan_size
 

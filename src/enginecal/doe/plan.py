@@ -485,7 +485,49 @@ def parse_plan(data: Mapping[str, Any]) -> PlanSpec:
 
 
 def load_plan(name_or_path: str | Path) -> PlanSpec:
-    """A bundled plan by name (``"maf"``, ``"calibration"``) or a TOML file path."""
+    """A bundled plan by name (``"maf"``, ``"calibration"``) or a TOML file path.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        One of :data:`BUNDLED_PLANS` (``burn``, ``calibration``, ``maf``, ``maf_reference``,
+        ``stability``), or a UTF-8 plan ``.toml`` file (a ``Path``, or a string ending in
+        ``.toml`` or holding a path separator). Factors are given in the units of their names
+        (``rpm`` [rev/min], ``throttle_dia_cm`` [cm], ``icl_atdc`` [deg ATDC], ``p_amb_kpa``
+        [kPa], ...), with ``low``/``high`` or ``levels``.
+
+    Returns
+    -------
+    PlanSpec
+        The validated plan: ``name``, run ``kind`` (``point``, ``testcell``, ...),
+        ``method`` (``lhs``, ``sobol``, ``factorial``), ``factors``, ``constraints``,
+        ``fixed`` inputs; :meth:`PlanSpec.sample` draws its runs.
+
+    Raises
+    ------
+    PlanError
+        One line (an :class:`~enginecal.errors.EnginecalError`): unknown name, missing file, a
+        directory, non-UTF-8 or invalid TOML, and every schema violation.
+
+    Checked in tests/doe/test_plan.py: the bundled plans respect their constraints, maximin
+    LHS has one sample per stratum and beats plain LHS, samples are reproducible per seed,
+    bad plans give one-line errors (design in docs/design.md §6.3).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> plan = ec.load_plan("maf")
+    >>> plan.kind, plan.method, plan.factors["rpm"].low, plan.factors["rpm"].high
+    ('point', 'lhs', 600.0, 6500.0)
+    >>> table = plan.sample(20, seed=1)
+    >>> len(table), "throttle_dia_cm" in table.columns
+    (20, True)
+    >>> try:
+    ...     ec.load_plan("nope")
+    ... except ec.EnginecalError as err:
+    ...     print(err.field, "|", err.value)
+    plan | 'nope'
+    """
     s = str(name_or_path)
     if isinstance(name_or_path, Path) or s.endswith(".toml") or "/" in s or "\\" in s:
         shown = one_line(repr(s), 200)

@@ -131,6 +131,20 @@ def load_engine(path: str | os.PathLike[str] | None = None) -> EngineSpec:
     EngineSpecError
         A missing or unreadable file, a TOML syntax error and every schema violation
         (one line each; file problems name the file).
+
+    Checked in tests/engines/test_spec.py (the bundled engine's Table 2-1 values, one-line
+    errors naming the file) and tests/engines/test_hostile_input.py (binary, truncated, NaN,
+    absurd and huge inputs).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> spec = ec.load_engine()
+    >>> spec.geometry.compression_ratio
+    9.4
+    >>> ec.load_engine("no_such_engine.toml")
+    Traceback (most recent call last):
+    enginecal.engines.errors.EngineSpecError: no_such_engine.toml: file not found
     """
     if path is None:
         label = f"<bundled {DEFAULT_ENGINE_FILE}>"

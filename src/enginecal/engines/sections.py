@@ -1105,7 +1105,54 @@ class Variability(SourcedSection):
 
 
 class EngineSpec(Section):
-    """A complete, validated engine description (one TOML file)."""
+    """A complete, validated engine description (one TOML file).
+
+    Immutable; built by :func:`enginecal.load_engine` (or ``EngineSpec.model_validate`` of
+    the TOML's dict). Every field carries its unit in its name (``bore_mm`` [mm],
+    ``wall_temperature_k`` [K], ``..._deg`` [deg CA]) and a plausible range; SI values are
+    derived (``geometry.bore_m`` [m], ``geometry.displacement_m3`` [m³], ...). Every field
+    records the source of its value; the crank-angle conventions are in docs/conventions.md.
+
+    Parameters
+    ----------
+    name : str
+        Engine name, one line, at most 200 characters.
+    description : str
+        Free text, at most 10 000 characters.
+    geometry, chamber, valves, intake, exhaust, fuel
+        Required TOML tables: cylinder geometry [mm], combustion-chamber shape [mm], intake /
+        exhaust valves and cams [mm, deg], pipes and volumes [mm, L, K], fuel.
+    heat_transfer, friction, combustion, variability
+        Required TOML tables: Woschni constants and wall temperatures [K], Chen–Flynn
+        friction (docs/physics.md §6, §8.1), combustion constants (C_M, C_β, kernel;
+        docs/physics.md §2) and cycle-to-cycle variability (docs/physics.md §10).
+    actuators, driveline, vehicle
+        Optional tables of the transient plant (docs/design.md §6.7); sourced defaults, left
+        out of :meth:`spec_hash` while at their default.
+
+    Raises
+    ------
+    EngineSpecError
+        One ``<field>: <value>: <allowed>`` line per problem, including the cross-section
+        checks (ridge, crown and spark plug inside the bore; valve seats fit in the head).
+
+    Checked in tests/engines/test_spec.py: the bundled engine has the dissertation's Table 2-1
+    values and derived geometry, every field has a source, bad input gives one line each,
+    the hash tracks changes and the spec is immutable; tests/engines/test_hostile_input.py
+    tries absurd and malformed files.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> spec = ec.load_engine()
+    >>> spec.geometry.bore_mm, spec.geometry.stroke_mm, spec.geometry.n_cylinders
+    (87.5, 101.0, 4)
+    >>> round(spec.geometry.displacement_m3 * 1e3, 3)  # [L]
+    2.429
+    >>> spec.updated({"geometry.nope": 1})
+    Traceback (most recent call last):
+    enginecal.engines.errors.EngineSpecError: geometry.nope: unknown field path
+    """
 
     name: str = spec_field("engine name", max_length=MAX_NAME_CHARS)
     description: str = spec_field("free text", default="", max_length=MAX_TEXT_CHARS)
@@ -1245,7 +1292,27 @@ class EngineSpec(Section):
     def updated(self, changes: Mapping[str, Any]) -> EngineSpec:
         """A new validated spec with dotted-path changes, e.g. ``{"geometry.bore_mm": 90.0}``.
 
-        Raises :class:`EngineSpecError` when a path is unknown or the result is invalid.
+        Parameters
+        ----------
+        changes : mapping of str to value
+            Dotted field path -> new value, in the field's unit (``geometry.bore_mm`` [mm]).
+
+        Returns
+        -------
+        EngineSpec
+            The changed, re-validated spec (``self`` is unchanged).
+
+        Raises
+        ------
+        EngineSpecError
+            When a path is unknown or the result is invalid (one line per problem).
+
+        Examples
+        --------
+        >>> import enginecal as ec
+        >>> spec = ec.load_engine()
+        >>> spec.updated({"geometry.bore_mm": 90.0}).geometry.bore_mm
+        90.0
         """
         data = self.model_dump()
         for path, value in changes.items():

@@ -92,6 +92,29 @@ class BurnDurationSensor(Estimator):
     ------------------
     ``model_`` (:class:`MLPSurrogate` on ln rpm, ICL, ECL, MAP, spark, CMV) and ``report_``;
     ``model`` and ``report`` read them.
+
+    Returns of the main methods: :meth:`fit` returns ``self``; :meth:`predict` the 10–90 %
+    burn duration [deg CA], shape (N,), from ``rpm`` [rev/min], ``icl_atdc``, ``ecl_btdc``
+    [deg], ``map_kpa`` [kPa], ``spark_btdc`` [deg BTDC] and ``cmv``; ``predict_gradient``
+    [deg CA per input unit], shape (N, 6), analytic; ``in_domain`` a bool array.
+
+    Checked in tests/sensors/test_burn_sensor.py (the bundled sensor fits its held-out runs,
+    keeps the physics trends, feeds the COV estimator) and tests/test_estimators.py; design
+    in docs/design.md §6.4.
+
+    Examples
+    --------
+    >>> from importlib import resources
+    >>> import enginecal as ec
+    >>> path = str(resources.files("enginecal.sensors") / "data" / "burn_sensor.json")
+    >>> burn = ec.BurnDurationSensor.load(path)
+    >>> burn.input_names_
+    ('rpm', 'icl_atdc', 'ecl_btdc', 'map_kpa', 'spark_btdc', 'cmv')
+    >>> point = {"rpm": 2000.0, "icl_atdc": 115.0, "ecl_btdc": 111.0, "map_kpa": 60.0,
+    ...          "spark_btdc": 30.0, "cmv": "unblocked"}
+    >>> 10.0 < float(burn.predict(point)[0]) < 40.0  # [deg CA]
+    True
+    >>> ec.BurnDurationSensor().fit(runs)  # campaign runs; trains networks  # doctest: +SKIP
     """
 
     _format = "enginecal.sensor.burn"

@@ -101,6 +101,32 @@ class CovEstimator(Estimator):
         Fraction of rows held out for the reported prediction error (0 for none).
     holdout_seed : int
         Seed of the hold-out split.
+
+    The equations are log-linear: COV_IMEP [%] = exp(b0 + Σ b·x), with x in the units of the
+    variable names (``burn_10_90_deg`` [deg CA], ``spark_btdc`` [deg BTDC], ``map_kpa``
+    [kPa], ``rpm`` [rev/min], ``overlap_deg`` [deg]). :meth:`fit` returns ``self``;
+    :meth:`predict` COV of IMEP [%], shape (N,); ``predict_gradient`` [% per input unit],
+    exact; ``in_domain`` True where every used variable lies in its fitted ``domain``;
+    :meth:`evaluate` ``{"cov_imep_pct", "extrapolated", "outside"}``.
+
+    Checked in tests/sensors/test_cov.py (the fit matches the stability analysis, the
+    gradient is exact, also through the overlap computed from the cams; corrupt files are
+    one-line errors), tests/sensors/test_stability.py (the regression of docs/design.md §6.5)
+    and tests/test_estimators.py.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> eq = {"coefficients": {"burn_10_90_deg": 0.05}, "domain": {"burn_10_90_deg": [10, 40]}}
+    >>> cov = ec.CovEstimator(equations={"unblocked": {"intercept": 0.0, **eq},
+    ...                                  "blocked": {"intercept": -0.5, **eq}})
+    >>> cov.input_names_
+    ['burn_10_90_deg', 'cmv']
+    >>> cov.predict({"burn_10_90_deg": [20.0, 20.0], "cmv": ["unblocked", "blocked"]}).round(3)
+    array([2.718, 1.649])
+    >>> cov.in_domain({"burn_10_90_deg": [20.0, 50.0], "cmv": "unblocked"})
+    array([ True, False])
+    >>> ec.CovEstimator().fit(stability_table)  # the chapter-4 regression  # doctest: +SKIP
     """
 
     _format: ClassVar[str] = MODEL_KIND

@@ -171,6 +171,35 @@ class MafSensor(Estimator):
     ``reference_`` and ``compensation_`` (:class:`MLPSurrogate`, the latter None without
     ambient runs), ``report_`` (dict: searches, held-out errors, temperature fit);
     ``reference``, ``compensation`` and ``report`` read them.
+
+    Returns of the main methods: :meth:`fit` returns ``self``; :meth:`predict` the cylinder
+    air flow [kg/h], shape (N,); ``predict_gradient`` shape (N, 7) over :attr:`input_names_`
+    (``rpm``, ``icl_atdc``, ``ecl_btdc``, ``map_kpa``, ``cmv``, ``p_amb_kpa``, ``t_amb_k``),
+    [kg/h] per input unit, zero for ``cmv``; ``in_domain`` a bool array (every input checked,
+    non-finite ones are outside); :meth:`load` the sensor.
+
+    Checked in tests/sensors/test_maf_sensor.py (held-out runs within ±5 %, the compensation
+    corrects 0.7–1.3 atm ambients, the temperature correction matches the engine, the blocked
+    CMV restricts flow only at high speed) and tests/sensors/test_maf_unit.py (the stages
+    compose as documented; the temperature correction is the ideal-gas scaling); design in
+    docs/design.md §6.4.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> from enginecal.sensors.maf import BUNDLED_SENSOR
+    >>> maf = ec.MafSensor.load(BUNDLED_SENSOR)
+    >>> point = {"rpm": 2000.0, "icl_atdc": 115.0, "ecl_btdc": 111.0, "map_kpa": 60.0,
+    ...          "cmv": "unblocked"}
+    >>> 60.0 < float(maf.predict(point)[0]) < 90.0, bool(maf.in_domain(point)[0])
+    (True, True)
+    >>> bool(maf.in_domain({**point, "t_amb_k": 5000.0})[0])
+    False
+    >>> try:
+    ...     maf.predict({**point, "t_amb_k": float("nan")})
+    ... except ec.EnginecalError as err:
+    ...     print(err.field, "|", err.allowed)
+    t_amb_k | inputs must be finite
     """
 
     _format = "enginecal.sensor.maf"

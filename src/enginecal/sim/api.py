@@ -22,7 +22,37 @@ _MAX_CACHED = 4
 
 def engine_for(spec: EngineSpec | str | None = None) -> Engine:
     """The simulation engine of ``spec`` (an :class:`EngineSpec`, a TOML path, or None for the
-    bundled default engine), built once per spec hash and reused."""
+    bundled default engine), built once per spec hash and reused.
+
+    Parameters
+    ----------
+    spec : EngineSpec, path or None
+        The engine; a path is read with :func:`enginecal.load_engine` (validated before
+        anything is built); None for the bundled 2.4 L I4.
+
+    Returns
+    -------
+    Engine
+        The built :class:`~enginecal.sim.engine.Engine`; the same object for the same spec
+        hash (up to four engines are kept, the oldest dropped first).
+
+    Raises
+    ------
+    EngineSpecError
+        A missing, unreadable or invalid engine file (one line per problem).
+
+    The engine it builds is checked in tests/sim/test_engine.py against the textbook ranges of
+    docs/physics.md §12.2.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> ec.engine_for("no_such_engine.toml")
+    Traceback (most recent call last):
+    enginecal.engines.errors.EngineSpecError: no_such_engine.toml: file not found
+    >>> ec.engine_for() is ec.engine_for()  # doctest: +SKIP
+    True
+    """
     from enginecal.engines.spec import EngineSpec, load_engine
     from enginecal.sim.engine import Engine
 
@@ -60,14 +90,29 @@ def simulate(point: OperatingPoint | dict[str, Any] | None = None, *,
     Returns
     -------
     EngineSolution
-        ``outputs`` holds the docs/design.md §6.1 keys (``bmep_kpa``, ``bsfc_g_per_kwh``,
-        ``residual_fraction``, ...).
+        ``outputs`` holds the docs/design.md §6.1 keys (``bmep_kpa`` [kPa],
+        ``bsfc_g_per_kwh`` [g/kWh], ``residual_fraction`` [-], ...) plus ``spark_btdc``
+        [deg BTDC] and ``throttle_dia_cm`` [cm].
+
+    Raises
+    ------
+    ValueError
+        A point out of range (pydantic's ``ValidationError``, naming the field) before any
+        engine is built; the one-line errors of :func:`enginecal.run_operating_point`.
+
+    The early refusal is checked in tests/test_public_api.py, the engine's outputs in
+    tests/sim/test_engine.py against the textbook ranges of docs/physics.md §12.2.
 
     Examples
     --------
     >>> import enginecal as ec
     >>> sol = ec.simulate(rpm=2000, throttle_dia_cm=1.6, spark_btdc=25)  # doctest: +SKIP
     >>> round(sol.outputs["bmep_kpa"])  # doctest: +SKIP
+    >>> try:
+    ...     ec.simulate(rpm=90000, throttle_dia_cm=2.0)
+    ... except ValueError as err:
+    ...     print(err.errors()[0]["loc"], err.errors()[0]["msg"])
+    ('rpm',) Input should be less than or equal to 7000
     """
     from enginecal.sim.engine import Engine, run_operating_point
     from enginecal.sim.operating_point import OperatingPoint

@@ -56,6 +56,42 @@ class IVCState(BaseModel):
 
     The full-engine simulation (1-D gas exchange) provides it; for stand-alone use,
     :meth:`from_induction` computes the IVC turbulence from the K–k cascade over induction.
+
+    Parameters
+    ----------
+    p_pa : float
+        Pressure at IVC [Pa], > 0.
+    t_k : float
+        Charge temperature at IVC [K], 150..1500 (exclusive).
+    residual_fraction : float
+        Residual (burned-gas) mass fraction [-], 0 ≤ x_r < 0.6 (default 0).
+    phi : float
+        Fuel-air equivalence ratio [-], 0.6..1.5 (default 1).
+    mean_flow_velocity_m_per_s : float
+        Mean-flow velocity U of the K–k model at IVC, K = m U²/2 [m/s], ≥ 0 (docs/physics.md
+        §2.2).
+    turbulence_intensity_m_per_s : float
+        Turbulence intensity u' at IVC, k = 3 m u'²/2 [m/s], ≥ 0.
+    theta_deg : float, optional
+        Crank angle of IVC [deg, 0 = firing TDC], −360..0; None = the engine's IVC.
+
+    The closed cycle started from it is checked in tests/sim/test_cylinder.py (conservation of
+    energy, p V^γ compression, the C_β and residual trends of docs/physics.md §2.2).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> ivc = ec.IVCState(p_pa=60e3, t_k=330.0, residual_fraction=0.08)
+    >>> ivc.phi, ivc.theta_deg
+    (1.0, None)
+    >>> try:
+    ...     ec.IVCState(p_pa=60e3, t_k=100.0)
+    ... except ValueError as err:
+    ...     print(err.errors()[0]["loc"], err.errors()[0]["msg"])
+    ('t_k',) Input should be greater than 150
+    >>> ivc = ec.IVCState.from_induction(ec.load_engine(), 2000, 60e3, 330.0)  # doctest: +SKIP
+    >>> ivc.turbulence_intensity_m_per_s > 0  # doctest: +SKIP
+    True
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -99,9 +135,28 @@ class IVCState(BaseModel):
         larger C_β converts the jet's mean-flow energy into turbulence earlier, where it is
         dissipated, and leaves less to sustain turbulence up to spark: Fig. 2-15).
 
-        Parameters: speed [rev/min], IVC pressure [Pa] and temperature [K], residual mass
-        fraction [-], equivalence ratio [-], intake cam centreline [deg ATDC gas exchange]
-        (default: the spec's), C_β (default: the spec's).
+        Parameters
+        ----------
+        spec : EngineSpec
+            The engine (geometry, intake valves and cams, C_β).
+        rpm : float
+            Engine speed [rev/min].
+        p_pa, t_k : float
+            IVC pressure [Pa] (> 0) and temperature [K] (150..1500).
+        residual_fraction : float
+            Residual mass fraction [-], 0 ≤ x_r < 0.6 (default 0.08).
+        phi : float
+            Equivalence ratio [-], 0.6..1.5.
+        icl_atdc : float, optional
+            Intake cam centreline [deg ATDC gas exchange] (default: the spec's).
+        c_beta : float, optional
+            C_β of the K–k cascade (default: the spec's).
+
+        Returns
+        -------
+        IVCState
+            With ``mean_flow_velocity_m_per_s`` U and ``turbulence_intensity_m_per_s`` u'
+            [m/s] from the cascade and ``theta_deg`` the engine's IVC [deg, 0 = firing TDC].
         """
         iv = spec.valves.intake
         g = spec.geometry
@@ -229,6 +284,30 @@ class ClosedCylinder:
         Engine definition (geometry, chamber, combustion, heat-transfer constants).
     flame_table : FlameTable, optional
         Precomputed flame-front tables (built from ``spec.chamber`` if omitted).
+
+    Building it takes about 2 s (the flame-front tables of docs/physics.md §4); :meth:`run`
+    integrates one closed cycle (two-zone model, docs/physics.md §5) in well under a second.
+    :meth:`run` returns a :class:`ClosedCycleResult`: crank-angle ``traces`` and a
+    ``summary`` dict (``imep_closed_kpa`` [kPa], ``work_j`` and ``heat_loss_j`` [J],
+    ``trapped_mass_mg`` and ``fuel_mass_mg`` [mg], ``peak_pressure_bar`` [bar],
+    ``peak_pressure_deg`` and ``mfb10_deg`` / ``mfb50_deg`` / ``mfb90_deg`` [deg ATDC
+    firing], ``burn_0_10_deg`` / ``burn_10_90_deg`` [deg CA], ``nox_ei_g_per_kg`` [g/kg fuel],
+    ``t_end_k`` [K], ...).
+
+    Checked in tests/sim/test_cylinder.py against conservation laws and analytic solutions: a
+    motored adiabatic cycle returns to its start, constant-property compression follows
+    p V^γ = const, adiabatic combustion conserves energy, a constant-volume burn ends at the
+    u-v equilibrium, and step refinement converges.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> spec = ec.load_engine()
+    >>> cyl = ec.ClosedCylinder(spec)  # doctest: +SKIP
+    >>> ivc = ec.IVCState(p_pa=60e3, t_k=330.0)
+    >>> res = cyl.run(ivc, rpm=2000, spark_btdc=25.0)  # doctest: +SKIP
+    >>> 0.0 < res.summary["mfb50_deg"] < 30.0  # doctest: +SKIP
+    True
     """
 
     def __init__(self, spec: EngineSpec, flame_table: FlameTable | None = None) -> None:
@@ -300,6 +379,19 @@ class ClosedCylinder:
             Multiplier on the turbulence intensity at spark u'₀ (cycle-to-cycle variability).
         kernel_radius_m : float, optional
             Flame-kernel radius at spark [m] (default: the spec's kernel_radius_mm).
+
+        Returns
+        -------
+        ClosedCycleResult
+            ``traces`` (crank-angle arrays, see :class:`ClosedCycleResult`), ``summary``
+            (``imep_closed_kpa`` [kPa], ``work_j`` [J], ``peak_pressure_bar`` [bar],
+            ``mfb50_deg`` [deg ATDC firing], ``burn_10_90_deg`` [deg CA],
+            ``nox_ei_g_per_kg`` [g/kg], ...), ``inputs`` and ``final_state`` (at EVO).
+
+        Raises
+        ------
+        ValueError
+            One line for a speed, CMV position or spark outside the ranges above.
         """
         opt = options or ClosedCycleOptions()
         if not 300.0 <= rpm <= 8000.0:

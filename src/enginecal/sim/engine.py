@@ -72,7 +72,41 @@ class CycleRecord:
 
 @dataclass
 class EngineSolution:
-    """A converged (or last) operating point: outputs, per-cycle history and a warm start."""
+    """A converged (or last) operating point: outputs, per-cycle history and a warm start.
+
+    Returned by :meth:`Engine.simulate`, :func:`run_operating_point`, :func:`solve_mbt`,
+    :func:`solve_bmep` and :func:`enginecal.simulate`; not built by users.
+
+    Parameters
+    ----------
+    outputs : dict of str to float, bool or int
+        The docs/design.md §6.1 keys (:data:`enginecal.sim.operating_point.OUTPUT_KEYS`,
+        units in their suffixes: ``bmep_kpa`` [kPa], ``bsfc_g_per_kwh`` [g/kWh],
+        ``mfb50_deg`` [deg ATDC firing], ``exhaust_temp_k`` [K], ``residual_fraction`` [-],
+        ``converged``, ``cycles``, ``wall_time_s`` [s]); the solvers add ``spark_btdc``
+        [deg BTDC] and ``throttle_dia_cm`` [cm].
+    history : list of CycleRecord
+        Per-cycle means over the cylinders (``imep_net_kpa``, ``imep_gross_kpa`` [kPa],
+        ``residual_fraction``, ``vol_eff`` [-]), the convergence history.
+    warm_start : dict
+        Network and cylinder state at the end of the last cycle; pass it to the next run of a
+        neighbouring point to converge in fewer cycles.
+    closed_cycles : list
+        Per-cylinder (IVC state, closed-cycle result, trapped mass) of the last cycle (used
+        by the MBT search).
+    network_traces : (crank angle, pressures) arrays or None
+        Crank-angle traces of the last cycle when ``record_traces`` was asked.
+
+    Convergence and the outputs' ranges are checked in tests/sim/test_engine.py (against the
+    textbook ranges of docs/physics.md §12.2).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> sol = ec.simulate(rpm=2000, throttle_dia_cm=1.6, spark_btdc=25)  # doctest: +SKIP
+    >>> sol.outputs["converged"], len(sol.history) >= 3  # doctest: +SKIP
+    (True, True)
+    """
 
     outputs: dict[str, float | bool | int]
     history: list[CycleRecord]
@@ -82,7 +116,44 @@ class EngineSolution:
 
 
 class Engine:
-    """The high-fidelity engine model of one EngineSpec (network and flame tables built once)."""
+    """The high-fidelity engine model of one EngineSpec (network and flame tables built once).
+
+    The 1-D gas-exchange network of the module docstring plus one
+    :class:`~enginecal.sim.cylinder.ClosedCylinder` shared by the cylinders (docs/design.md
+    §6.1, equations in docs/physics.md §1–§9). Building it takes seconds (flame tables, numba
+    kernels); build once and run many points with :func:`run_operating_point`, or use
+    :func:`enginecal.engine_for` which caches one engine per spec.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine (geometry, valves, intake/exhaust pipes, combustion, friction).
+    options : SimulationOptions, optional
+        Numerical settings: pipe cell length [m] (default 0.03), CFL number, cycle
+        convergence tolerance (relative change of IMEP, residual and η_v, default 0.005),
+        3 to 25 cycles, closed-cycle step [deg CA] (default 0.2).
+    cylinder : ClosedCylinder, optional
+        A closed-cycle model already built for ``spec`` (saves building its flame tables).
+
+    Attributes
+    ----------
+    spec, options, cylinder
+        As given (``cylinder`` built when omitted).
+
+    Its outputs are checked in tests/sim/test_engine.py against textbook ranges
+    (docs/physics.md §12.2: idle, part load, full-load volumetric efficiency and wave tuning,
+    CMV and overlap trends, one-line errors), its pipes in tests/sim/test_gasdyn.py and
+    tests/sim/test_pipes.py against the analytic shock-tube solution and mass conservation.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> eng = ec.Engine(ec.load_engine())  # doctest: +SKIP
+    >>> op = ec.OperatingPoint(rpm=2500, throttle_dia_cm=2.0, spark_btdc=25)
+    >>> sol = ec.run_operating_point(eng, op)  # doctest: +SKIP
+    >>> 0.0 < sol.outputs["vol_eff"] < 1.2  # doctest: +SKIP
+    True
+    """
 
     def __init__(self, spec: EngineSpec, options: SimulationOptions | None = None,
                  cylinder: ClosedCylinder | None = None) -> None:
@@ -345,7 +416,30 @@ class Engine:
     # ------------------------------------------------------------------ simulation
     def simulate(self, op: OperatingPoint, warm_start: dict | None = None,
                  record_traces: bool = False) -> EngineSolution:
-        """Run cycles until IMEP, residual fraction and η_v settle (SimulationOptions)."""
+        """Run cycles until IMEP, residual fraction and η_v settle (SimulationOptions).
+
+        Parameters
+        ----------
+        op : OperatingPoint
+            A fixed throttle (``throttle_dia_cm`` [cm], 0.3..4.2) and a numeric spark
+            (``spark_btdc`` [deg BTDC], 0..50); target BMEP and "mbt" go through
+            :func:`run_operating_point`.
+        warm_start : dict, optional
+            ``EngineSolution.warm_start`` of a neighbouring point.
+        record_traces : bool
+            Keep the last cycle's crank-angle traces in ``network_traces``.
+
+        Returns
+        -------
+        EngineSolution
+            The docs/design.md §6.1 outputs of the last cycle (``converged`` False when
+            ``max_cycles`` was reached first).
+
+        Raises
+        ------
+        ValueError
+            One line: no throttle, spark "mbt", or cams outside the spec's phasing range.
+        """
         if op.throttle_dia_cm is None:
             raise ValueError("throttle_dia_cm: None: simulate() needs a throttle diameter; "
                              "use solve_bmep() for a target BMEP")
@@ -627,7 +721,44 @@ def solve_mbt(engine: Engine, op: OperatingPoint, warm_start: dict | None = None
               record_traces: bool = False) -> EngineSolution:
     """Converged point at MBT spark (0–50° BTDC): alternate a closed-cycle spark search on the
     trapped states with re-converging the engine at the new spark, until the spark moves less
-    than 0.5°."""
+    than 0.5°.
+
+    MBT is the spark of maximum brake work: closed-cycle work minus the peak-pressure term of
+    Chen–Flynn friction (docs/physics.md §8.1), by bounded Brent search on the converged IVC
+    states (:func:`mbt_spark_for_states`).
+
+    Parameters
+    ----------
+    engine : Engine
+        The built engine.
+    op : OperatingPoint
+        A fixed-throttle point (``throttle_dia_cm`` [cm]); its ``spark_btdc`` is the first
+        guess when it is a number.
+    warm_start : dict, optional
+        ``EngineSolution.warm_start`` of a neighbouring point.
+    spark_guess : float
+        First spark [deg BTDC] when ``op.spark_btdc`` is "mbt" (default 25).
+    max_iter : int
+        Most spark searches (default 4).
+    record_traces : bool
+        Keep the crank-angle traces of the settled run.
+
+    Returns
+    -------
+    EngineSolution
+        The converged point at MBT; ``outputs["spark_btdc"]`` [deg BTDC] is the MBT spark.
+
+    Checked in tests/sim/test_engine.py (the full-load curve at MBT within the textbook ranges
+    of docs/physics.md §12.2).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> eng = ec.engine_for()  # doctest: +SKIP
+    >>> sol = ec.solve_mbt(eng, ec.OperatingPoint(rpm=2000, throttle_dia_cm=1.6))  # doctest: +SKIP
+    >>> 0.0 <= sol.outputs["spark_btdc"] <= 50.0  # doctest: +SKIP
+    True
+    """
     spark = spark_guess if not isinstance(op.spark_btdc, float) else op.spark_btdc
     sol = engine.simulate(op.model_copy(update={"spark_btdc": spark}), warm_start)
     for _ in range(max_iter):
@@ -658,7 +789,46 @@ def solve_bmep(engine: Engine, op: OperatingPoint, warm_start: dict | None = Non
 
     MBT: the throttle is solved at a first spark guess, MBT is found on the trapped states
     (:func:`mbt_spark_for_states`), the throttle is re-solved at that spark, until the spark
-    moves by less than 0.5°.
+    moves by less than 0.5°. The throttle diameter is found by Brent's method on
+    BMEP(d) − target inside 0.3–4.2 cm, then polished by Newton steps to within 0.5 %
+    (or 1 kPa) of the target.
+
+    Parameters
+    ----------
+    engine : Engine
+        The built engine.
+    op : OperatingPoint
+        A point with ``bmep_kpa`` [kPa] (> 0) and a spark [deg BTDC] or "mbt".
+    warm_start : dict, optional
+        ``EngineSolution.warm_start`` of a neighbouring point.
+    xtol_cm : float
+        Throttle-diameter tolerance of the root search [cm] (default 0.005).
+    record_traces : bool
+        Keep the crank-angle traces of the returned run.
+
+    Returns
+    -------
+    EngineSolution
+        The converged point; ``outputs["throttle_dia_cm"]`` [cm] is the solved throttle,
+        ``outputs["spark_btdc"]`` [deg BTDC] the spark used.
+
+    Raises
+    ------
+    ValueError
+        One line when the target is above full load (WOT) at that speed or below what the
+        smallest throttle gives.
+
+    Checked in tests/sim/test_engine.py (one-line errors above full load, traces when the MBT
+    spark does not settle) and tests/sim/test_variability.py (test-cell points at a BMEP
+    target with MBT spark, COV of IMEP in the published range).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> op = ec.OperatingPoint(rpm=2000, bmep_kpa=200, spark_btdc="mbt")
+    >>> sol = ec.solve_bmep(ec.engine_for(), op)  # doctest: +SKIP
+    >>> abs(sol.outputs["bmep_kpa"] - 200) <= 1.0  # doctest: +SKIP
+    True
     """
     if op.spark_btdc != "mbt":
         return _solve_bmep_fixed_spark(engine, op, warm_start, xtol_cm, record_traces)
@@ -769,7 +939,48 @@ def _solve_bmep_fixed_spark(engine: Engine, op: OperatingPoint, warm_start: dict
 
 def run_operating_point(engine: Engine, op: OperatingPoint, warm_start: dict | None = None,
                         record_traces: bool = False) -> EngineSolution:
-    """Any operating point: fixed throttle or target BMEP, fixed spark or MBT."""
+    """Any operating point: fixed throttle or target BMEP, fixed spark or MBT.
+
+    The cams are checked against the engine first (before any cycle is run); a target BMEP
+    goes to :func:`solve_bmep`, spark "mbt" to :func:`solve_mbt`, otherwise
+    :meth:`Engine.simulate`.
+
+    Parameters
+    ----------
+    engine : Engine
+        The built engine (:class:`Engine` or :func:`enginecal.engine_for`).
+    op : OperatingPoint
+        Speed [rev/min] (500..7000), ``throttle_dia_cm`` [cm] (0.3..4.2) or ``bmep_kpa``
+        [kPa], cams [deg] within the spec's phasing range, spark [deg BTDC] (0..50) or "mbt",
+        CMV, ambient [kPa], [K] and φ [-].
+    warm_start : dict, optional
+        ``EngineSolution.warm_start`` of a neighbouring point (fewer cycles to converge).
+    record_traces : bool
+        Keep the last cycle's crank-angle traces in the solution.
+
+    Returns
+    -------
+    EngineSolution
+        ``outputs`` holds the docs/design.md §6.1 keys plus ``spark_btdc`` [deg BTDC] and
+        ``throttle_dia_cm`` [cm].
+
+    Raises
+    ------
+    ValueError
+        One line: cams outside the phasing range, a BMEP target above full load or below
+        the smallest throttle.
+
+    Checked in tests/sim/test_engine.py against textbook ranges (docs/physics.md §12.2).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> eng = ec.Engine(ec.load_engine())  # doctest: +SKIP
+    >>> op = ec.OperatingPoint(rpm=2000, throttle_dia_cm=2.0, icl_atdc=150)
+    >>> ec.run_operating_point(eng, op)  # doctest: +SKIP
+    Traceback (most recent call last):
+    ValueError: icl_atdc: 150.0: must be within the cam phasing range 95..135 deg
+    """
     op.check_against(engine.spec)
     if op.bmep_kpa is not None:
         return solve_bmep(engine, op, warm_start, record_traces=record_traces)
@@ -783,7 +994,43 @@ def full_load_curve(spec: EngineSpec, speeds_rpm, icl_atdc: float | None = None,
                     p_amb_kpa: float = 101.325, t_amb_k: float = 298.15,
                     engine: Engine | None = None) -> list[dict]:
     """WOT (4.2 cm) points at MBT spark over the speeds [rev/min], each warm-started from the
-    previous one; each point's dict has ``rpm``, ``spark_btdc`` and the §6.1 keys."""
+    previous one; each point's dict has ``rpm``, ``spark_btdc`` and the §6.1 keys.
+
+    Parameters
+    ----------
+    spec : EngineSpec
+        The engine.
+    speeds_rpm : iterable of float
+        Engine speeds [rev/min], each within 500..7000.
+    icl_atdc, ecl_btdc : float, optional
+        Intake / exhaust lobe centrelines [deg ATDC / deg BTDC gas exchange], within the
+        spec's phasing range; default the spec's default cams.
+    cmv : {"unblocked", "blocked"}
+        Charge-motion valve position.
+    p_amb_kpa : float
+        Ambient pressure [kPa] (0..200].
+    t_amb_k : float
+        Ambient temperature [K] (200..350).
+    engine : Engine, optional
+        A built engine of ``spec`` (default: one is built).
+
+    Returns
+    -------
+    list of dict
+        One dict per speed, in order: ``rpm`` [rev/min], ``spark_btdc`` (MBT) [deg BTDC],
+        ``throttle_dia_cm`` [cm] and the docs/design.md §6.1 keys (``bmep_kpa`` [kPa],
+        ``torque_nm`` [N·m], ``power_kw`` [kW], ``vol_eff`` [-], ...).
+
+    Checked in tests/sim/test_engine.py: full-load convergence, BMEP and volumetric
+    efficiency within the textbook ranges of docs/physics.md §12.2, and wave-action tuning.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> curve = ec.full_load_curve(ec.load_engine(), [2000, 4000])  # doctest: +SKIP
+    >>> [p["rpm"] for p in curve]  # doctest: +SKIP
+    [2000.0, 4000.0]
+    """
     eng = engine or Engine(spec)
     out, warm = [], None
     for rpm in speeds_rpm:

@@ -52,7 +52,64 @@ SPARK_RANGE_BTDC = (0.0, 50.0)
 
 
 class OperatingPoint(BaseModel):
-    """One steady operating point of the engine (inputs of the high-fidelity simulation)."""
+    """One steady operating point of the engine (inputs of the high-fidelity simulation).
+
+    Immutable and validated on construction (pydantic; unknown fields are refused). Give
+    exactly one of ``throttle_dia_cm`` and ``bmep_kpa``.
+
+    Parameters
+    ----------
+    rpm : float
+        Engine speed [rev/min], 500..7000.
+    throttle_dia_cm : float, optional
+        Equivalent throttle diameter [cm], 0.3..4.2 (4.2 = wide open).
+    bmep_kpa : float, optional
+        Target BMEP [kPa], 0 < BMEP ≤ 2000; the throttle is solved for
+        (:func:`enginecal.solve_bmep`).
+    icl_atdc : float, optional
+        Intake lobe centreline [deg ATDC gas exchange]; None = the spec's default. Checked
+        against the spec's phasing range by :meth:`check_against`.
+    ecl_btdc : float, optional
+        Exhaust lobe centreline [deg BTDC gas exchange]; None = the spec's default.
+    spark_btdc : float or "mbt"
+        Spark advance [deg BTDC firing], 0..50, or "mbt" (default) for the spark of maximum
+        brake torque (:func:`enginecal.solve_mbt`).
+    cmv : {"unblocked", "blocked"}
+        Charge-motion valve position.
+    p_amb_kpa : float
+        Ambient pressure [kPa], 0 < p ≤ 200 (default 101.325).
+    t_amb_k : float
+        Ambient temperature [K], 200..350 (default 298.15).
+    phi : float
+        Fuel-air equivalence ratio [-], 0.7..1.3 (default 1).
+
+    Raises
+    ------
+    pydantic.ValidationError
+        A ``ValueError`` naming the field for a value out of range, an unknown field, or
+        neither / both of throttle and BMEP.
+
+    The ranges are checked in tests/sim/test_engine.py (one-line errors for requests that
+    cannot be met) and tests/test_public_api.py (a bad point is refused before an engine is
+    built); conventions (crank angles, units) in docs/conventions.md.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> op = ec.OperatingPoint(rpm=2000, throttle_dia_cm=1.6, spark_btdc=25)
+    >>> op.spark_btdc, op.cmv, op.t_amb_k
+    (25.0, 'unblocked', 298.15)
+    >>> op.cams(ec.load_engine())
+    (115.0, 111.0)
+    >>> try:
+    ...     ec.OperatingPoint(rpm=200, bmep_kpa=100)
+    ... except ValueError as err:
+    ...     print(err.errors()[0]["loc"], err.errors()[0]["msg"])
+    ('rpm',) Input should be greater than or equal to 500
+    >>> op.model_copy(update={"icl_atdc": 150.0}).check_against(ec.load_engine())
+    Traceback (most recent call last):
+    ValueError: icl_atdc: 150.0: must be within the cam phasing range 95..135 deg
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -94,7 +151,24 @@ class OperatingPoint(BaseModel):
         return self
 
     def check_against(self, spec: EngineSpec) -> OperatingPoint:
-        """Validate the cam positions against the engine's centreline limits; return self."""
+        """Validate the cam positions against the engine's centreline limits; return self.
+
+        Parameters
+        ----------
+        spec : EngineSpec
+            The engine whose ``valves.intake`` / ``valves.exhaust`` centreline limits [deg]
+            apply.
+
+        Returns
+        -------
+        OperatingPoint
+            ``self`` (unchanged), for chaining.
+
+        Raises
+        ------
+        ValueError
+            One line naming the cam and the allowed range.
+        """
         for name, value, valve in (
             ("icl_atdc", self.icl_atdc, spec.valves.intake),
             ("ecl_btdc", self.ecl_btdc, spec.valves.exhaust),

@@ -221,6 +221,34 @@ class TransientEngine:
         Actuator, driveline and vehicle data; default: the spec's, else the sourced defaults.
     solution : EngineSolution, optional
         A converged solution of ``start`` to begin from (saves converging it again).
+
+    Raises
+    ------
+    ValueError
+        One line for cams of ``start`` outside the spec's phasing range (before converging),
+        and the errors of :func:`~enginecal.sim.engine.run_operating_point`.
+
+    :meth:`step_cycle` advances one 720° cycle under a :class:`Commands` (throttle [deg], cams
+    [deg], spark [deg BTDC], CMV 0..1) and returns that cycle's row: the
+    :data:`TRAJECTORY_COLUMNS` (``time_s`` [s], ``rpm`` [rev/min], ``torque_nm`` [N m],
+    ``map_kpa`` [kPa], ``air_mg_per_cyl`` [mg], ``nox_g_per_s`` [g/s], ``bsfc_g_per_kwh``
+    [g/kWh], actuator positions and commands, ...) plus per-cylinder torques.
+
+    Checked in tests/sim/test_transient.py: constant commands stay at the converged steady
+    state, a throttle step settles to the steady state at the new throttle, the energy of the
+    rotating system balances the torque integral, the actuator lag is the exact first-order
+    response, and bad commands are one-line errors (docs/design.md §6.7).
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> from enginecal.sim.transient import Commands
+    >>> start = ec.OperatingPoint(rpm=2000, throttle_dia_cm=1.6, spark_btdc=25)
+    >>> plant = ec.TransientEngine(ec.engine_for(), start)  # doctest: +SKIP
+    >>> cmd = Commands(throttle_deg=30.0, icl_atdc=115.0, ecl_btdc=111.0, spark_btdc=25.0)
+    >>> row = plant.step_cycle(cmd)  # doctest: +SKIP
+    >>> row["rpm"]  # the dynamometer holds the speed  # doctest: +SKIP
+    2000.0
     """
 
     def __init__(self, engine: Engine, start: OperatingPoint, load=None, sections=None,
@@ -371,6 +399,22 @@ class TransientEngine:
         :class:`Dynamometer`'s speed from this cycle on. Returns the cycle's outputs
         (:data:`TRAJECTORY_COLUMNS` and more: per-cylinder torque ``torque_cyl<k>_nm``,
         ``rpm_end``, ``vehicle_speed_kmh`` with a vehicle, ``wall_time_s``).
+
+        Parameters
+        ----------
+        command : Commands, optional
+            Throttle [deg], cams [deg], spark [deg BTDC] and CMV [0..1] commands, held over
+            the cycle; None keeps the previous command.
+        load_torque_nm : float, optional
+            New torque of a :class:`TorqueLoad` [N m].
+        dyno_rpm : float, optional
+            New speed of a :class:`Dynamometer` [rev/min].
+
+        Returns
+        -------
+        dict of str to float
+            The cycle's row, units in the key names (``torque_nm`` [N m], ``map_kpa`` [kPa],
+            ``time_s`` [s], ...).
         """
         wall0 = time.perf_counter()
         if command is not None:

@@ -72,9 +72,52 @@ def run_test_cell(engine: Engine, op: OperatingPoint, cycles: int = 84, seed: in
                   step_deg: float = 0.5) -> TestCellResult:
     """Run ``cycles`` consecutive cycles of cylinder 1 at an operating point.
 
-    Parameters: the engine, the operating point (fixed throttle or target BMEP; spark or
-    "mbt"), the number of cycles (≥ 2), the seed of the perturbations, the crank-angle
-    resolution of the output traces [deg].
+    The point is first converged by :func:`run_operating_point`; then cylinder 1's closed
+    cycle is repeated with seeded perturbations of u', kernel position and radius and φ, each
+    cycle's residual carrying the previous one's unburned fuel and EVO temperature
+    (docs/physics.md §10). The traces are analysed as measured data would be
+    (:func:`enginecal.analysis.pressure.analyze_cycles`).
+
+    Parameters
+    ----------
+    engine : Engine
+        The built engine.
+    op : OperatingPoint
+        Fixed throttle [cm] or target BMEP [kPa]; spark [deg BTDC] or "mbt".
+    cycles : int
+        Consecutive cycles, ≥ 2 (default 84).
+    seed : int
+        Seed of the perturbations (same seed, same cycles).
+    step_deg : float
+        Crank-angle resolution of the output traces [deg], 0.05..1 (default 0.5).
+
+    Returns
+    -------
+    TestCellResult
+        ``traces`` (long form: ``cycle``, ``crank_deg`` [deg, −360..360, 0 = firing TDC],
+        ``pressure_kpa`` [kPa]), ``per_cycle`` (the scalar results of each cycle's analysis),
+        ``summary`` (``cov_imep_pct`` [%], ``lnv_imep`` [-], ``imep_net_mean_kpa`` [kPa],
+        burn angles [deg], ..., plus ``seed``), ``operating_point`` (``rpm``, ``spark_btdc``,
+        ``cmv``, ``throttle_dia_cm``, ``bmep_kpa``, ``map_kpa``, ``residual_fraction``,
+        ``burn_10_90_deg``) and ``perturbations`` (per-cycle arrays).
+
+    Raises
+    ------
+    ValueError
+        One line for fewer than 2 cycles or a step outside 0.05..1 deg (before any cycle is
+        run), and the errors of :func:`run_operating_point`.
+
+    Checked in tests/sim/test_variability.py: reproducible per seed, COV of IMEP at mid load
+    within the published range (0.7–3 %, LNV 0.85–1), rising toward idle and with overlap,
+    falling with the blocked CMV.
+
+    Examples
+    --------
+    >>> import enginecal as ec
+    >>> op = ec.OperatingPoint(rpm=3000, throttle_dia_cm=1.6, spark_btdc=28.0)
+    >>> r = ec.run_test_cell(ec.engine_for(), op, cycles=12, seed=7)  # doctest: +SKIP
+    >>> r.summary["cycles"]  # doctest: +SKIP
+    12
     """
     if cycles < 2:
         raise ValueError(f"cycles: {cycles}: at least 2 cycles are needed for statistics")

@@ -84,6 +84,29 @@ class MLPSurrogate(Estimator):
     Saved files (:meth:`save` / :meth:`load`, or :func:`enginecal.surrogate.save_model`)
     have the header ``format = "enginecal.surrogate.mlp"``, ``version = 2``; files of
     version 1 (earlier enginecal) are still read.
+
+    Returns of the main methods: :meth:`fit` returns ``self``; :meth:`predict` an array of
+    shape (N,) in the output column's unit (``air_flow_kg_per_h`` [kg/h], ...);
+    :meth:`predict_gradient` shape (N, i), output unit per input unit (zero columns for
+    categorical inputs); :meth:`in_domain` a bool array; :meth:`score` R² [-].
+
+    Checked in tests/surrogate/test_surrogate.py and the estimator conformance test
+    tests/test_estimators.py (analytic gradients against central differences, exact save /
+    load round trip); the method is described in docs/design.md §6.4 and docs/estimators.md.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import enginecal as ec
+    >>> model = ec.MLPSurrogate(hidden=(3, 3), n_restarts=1, max_epochs=50, seed=0)
+    >>> model.get_params()["hidden"], model.is_fitted()
+    ((3, 3), False)
+    >>> rpm = np.linspace(1000.0, 5000.0, 40)
+    >>> map_kpa = np.tile([30.0, 55.0, 80.0, 100.0], 10)
+    >>> table = {"rpm": rpm, "map_kpa": map_kpa, "air_flow_kg_per_h": 3.45e-4 * rpm * map_kpa}
+    >>> model = model.fit(table, "air_flow_kg_per_h", inputs=["rpm", "map_kpa"])  # doctest: +SKIP
+    >>> model.structure_, model.score(table, table["air_flow_kg_per_h"]) > 0.99  # doctest: +SKIP
+    ('2-3-3-1', True)
     """
 
     _format = "enginecal.surrogate.mlp"
@@ -123,6 +146,12 @@ class MLPSurrogate(Estimator):
         ``output``). ``inputs`` / ``output`` default to the constructor's, so that
         ``MLPSurrogate(inputs=[...], output="y").fit(table)`` works. Bad data raises
         ValueError with one line naming the column and row.
+
+        Returns
+        -------
+        MLPSurrogate
+            ``self``, fitted (``weights_``, normalisation ranges in physical units,
+            ``domain_``, ``train_rmse_`` in the output's unit, ...).
         """
         self._check_params()
         self._vg = None
