@@ -7,8 +7,15 @@ STAMP := $(VENV)/.installed
 
 # Modules whose docstring examples run as doctests in CI (the public API and physics/).
 DOCTEST_MODULES := src/enginecal/__init__.py src/enginecal/errors.py src/enginecal/io.py \
-	src/enginecal/constants.py src/enginecal/estimator.py src/enginecal/sim/api.py \
-	src/enginecal/physics src/enginecal/engines
+	src/enginecal/constants.py src/enginecal/estimator.py src/enginecal/physics \
+	src/enginecal/engines src/enginecal/sim/api.py src/enginecal/sim/cylinder.py \
+	src/enginecal/sim/engine.py src/enginecal/sim/operating_point.py \
+	src/enginecal/sim/transient.py src/enginecal/sim/variability.py \
+	src/enginecal/analysis/io.py src/enginecal/analysis/pressure.py \
+	src/enginecal/doe/campaign.py src/enginecal/doe/plan.py src/enginecal/surrogate/mlp.py \
+	src/enginecal/sensors/burn.py src/enginecal/sensors/cov.py src/enginecal/sensors/maf.py \
+	src/enginecal/calibration/export.py src/enginecal/calibration/maps.py \
+	src/enginecal/control/com.py src/enginecal/control/scenario.py
 
 $(STAMP): pyproject.toml
 	python3 -m venv $(VENV)

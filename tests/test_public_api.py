@@ -45,3 +45,9 @@ def test_api_objects_are_the_module_objects():
 def test_simulate_refuses_a_bad_point_before_building_anything():
     with pytest.raises(ValueError, match="rpm"):
         ec.simulate(rpm=90000, throttle_dia_cm=2.0)
+
+
+def test_simulate_reports_a_bad_point_in_one_line():
+    with pytest.raises(ec.EnginecalError) as err:
+        ec.simulate(rpm=90000, throttle_dia_cm=2.0)
+    assert str(err.value) == "rpm: 90000: must be <= 7000"

@@ -108,22 +108,26 @@ def simulate(point: OperatingPoint | dict[str, Any] | None = None, *,
     >>> import enginecal as ec
     >>> sol = ec.simulate(rpm=2000, throttle_dia_cm=1.6, spark_btdc=25)  # doctest: +SKIP
     >>> round(sol.outputs["bmep_kpa"])  # doctest: +SKIP
-    >>> try:
-    ...     ec.simulate(rpm=90000, throttle_dia_cm=2.0)
-    ... except ValueError as err:
-    ...     print(err.errors()[0]["loc"], err.errors()[0]["msg"])
-    ('rpm',) Input should be less than or equal to 7000
+    >>> ec.simulate(rpm=90000, throttle_dia_cm=2.0)
+    Traceback (most recent call last):
+    enginecal.errors.EnginecalError: rpm: 90000: must be <= 7000
     """
+    from pydantic import ValidationError
+
+    from enginecal.engines.loader import format_validation_error
+    from enginecal.errors import EnginecalError
     from enginecal.sim.engine import Engine, run_operating_point
     from enginecal.sim.operating_point import OperatingPoint
 
-    if point is None:
-        point = OperatingPoint(**fields)
-    elif isinstance(point, dict):
-        point = OperatingPoint(**{**point, **fields})
-    elif fields:
-        point = point.model_copy(update=fields)
-        point = OperatingPoint(**point.model_dump())
+    try:
+        if point is None:
+            point = OperatingPoint(**fields)
+        elif isinstance(point, dict):
+            point = OperatingPoint(**{**point, **fields})
+        elif fields:
+            point = OperatingPoint(**{**point.model_dump(), **fields})
+    except ValidationError as exc:  # one line per problem, as everywhere else
+        raise EnginecalError.many(format_validation_error(exc)) from None
     eng = engine if isinstance(engine, Engine) else engine_for(engine)
     point.check_against(eng.spec)
     return run_operating_point(eng, point, warm_start, record_traces=record_traces)
