@@ -60,6 +60,40 @@ Load sampling (dissertation ch. 3.5/5.3): a ``load_fraction`` factor is sampled 
 :func:`load_fraction_to_bmep` turns it into ``bmep_kpa = load_fraction × full-load BMEP(rpm)``,
 so BMEP is evenly spread in percent of full load at every speed.
 
+Load options of a plan with a ``load_fraction`` factor (all optional; at their defaults they are
+left out of the plan hash, so older plans keep theirs)::
+
+    full_load = "row"        # "curve" (default) | "row"
+    min_bmep_kpa = 0.0       # with "row": the smallest BMEP target a row may get [kPa]
+    [[load_limits]]          # dissertation eq. 5-3: blocked CMV only up to 400 kPa BMEP
+    when = "cmv == 'blocked'"
+    max_bmep_kpa = 400.0
+
+* ``full_load = "curve"``: ``bmep_kpa = load_fraction × full-load BMEP(rpm)`` of one WOT curve at
+  MBT spark, default cams and unblocked CMV (the run kind's ``prepare``, before any run).
+* ``full_load = "row"``: the full load is the row's own: the ``point`` run kind first runs the
+  engine at wide-open throttle at the row's cams, spark, CMV and ambient, then solves for
+  ``bmep_kpa = load_fraction × that WOT BMEP`` (outputs ``full_load_bmep_kpa`` and
+  ``bmep_target_kpa`` record both). A row whose target is not above ``min_bmep_kpa`` (its WOT
+  BMEP is too low at that spark and cams) is recorded as failed with that reason.
+* ``load_limits``: a BMEP ceiling [kPa] for the rows where ``when`` (a constraint expression over
+  the factors) holds. The ceiling is applied to the reference, not by rejection: the load
+  fraction of such a row is of ``min(full load, max_bmep_kpa)``. BMEP is only known after the
+  full load is resolved, so rejecting rows above the ceiling would drop a share of the rows
+  that depends on the engine and leave the design no longer space-filling; scaling the
+  reference keeps every row and spreads the limited rows evenly, in percent, over their own
+  load range [0, min(full load, limit)] — the blocked-CMV region of eq. 5-3 at every speed.
+  Sampling writes the ceiling of each row to a ``bmep_max_kpa`` column
+  (:data:`MAX_BMEP_KPA`, the largest target the engine model takes, where no limit applies),
+  the basis to a ``full_load`` column (with ``"row"``) and the floor to ``bmep_min_kpa``.
+
+Cam authority. A plan is checked against an engine by :meth:`PlanSpec.check_engine` (and by
+``sample(..., spec=spec)``): a cam factor (``icl_atdc``, ``ecl_btdc``) or fixed cam outside the
+engine's ``valves.intake/exhaust.centreline_limits_deg`` is refused with one line naming the
+factor, its range and the authority. The plan is not clipped to the engine: the plan's ranges
+are the design space that the surrogates are trained on and that the calibration searches,
+so a silently narrower sample would leave the two out of step.
+
 Errors are :class:`PlanError` (a ``ValueError``) with one line ``<field>: <value>: <allowed>``.
 """
 
@@ -89,9 +123,11 @@ from enginecal.io import check_input_file, check_output_path, read_table, write_
 
 __all__ = [
     "BUNDLED_PLANS",
+    "MAX_BMEP_KPA",
     "N_CANDIDATES",
     "Constraint",
     "Factor",
+    "LoadLimit",
     "PlanError",
     "PlanSpec",
     "PlanTable",
@@ -111,6 +147,11 @@ _MAX_GROW = 40  # rejection: at most this many enlargements of the oversampled d
 _MAX_POINTS = 2_000_000
 _META_PREFIX = "enginecal.plan."
 _MAX_PLAN_BYTES = 1_000_000
+MAX_BMEP_KPA = 2000.0
+"""The largest BMEP target the engine model takes [kPa] (``OperatingPoint.bmep_kpa``): the
+``bmep_max_kpa`` of a row that no load limit applies to."""
+_LOAD_COLUMNS = ("full_load", "bmep_max_kpa", "bmep_min_kpa")
+_CAM_AUTHORITY = (("icl_atdc", "intake", "deg ATDC"), ("ecl_btdc", "exhaust", "deg BTDC"))
 
 
 class PlanError(EnginecalError):
@@ -157,6 +198,15 @@ class Constraint(BaseModel):
     expr: str
 
 
+class LoadLimit(BaseModel):
+    """A BMEP ceiling [kPa] for the rows where ``when`` (a constraint expression) holds."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    when: str
+    max_bmep_kpa: float
+
+
 class PlanSpec(BaseModel):
     """A validated DoE plan; :meth:`sample` draws a :class:`PlanTable`."""
 
@@ -172,6 +222,9 @@ class PlanSpec(BaseModel):
     split_by: str | None = None
     candidates: int = N_CANDIDATES
     seed_column: str | None = None
+    full_load: Literal["curve", "row"] = "curve"
+    load_limits: list[LoadLimit] = []
+    min_bmep_kpa: float = 0.0
 
     @model_validator(mode="after")
     def _check(self) -> PlanSpec:
@@ -210,6 +263,7 @@ class PlanSpec(BaseModel):
                     "name or 'run_id'")
         for i, c in enumerate(self.constraints):
             _compile(c.expr, self.factors, f"constraints[{i}].expr")
+        self._check_load()
         return self
 
     # ------------------------------------------------------------------ public
@@ -222,7 +276,9 @@ class PlanSpec(BaseModel):
             if v.get("digits") is None:
                 del v["digits"]
         for key, default in (("kind", DEFAULT_KIND), ("split_by", None),
-                             ("candidates", N_CANDIDATES), ("seed_column", None)):
+                             ("candidates", N_CANDIDATES), ("seed_column", None),
+                             ("full_load", "curve"), ("load_limits", []),
+                             ("min_bmep_kpa", 0.0)):
             if d.get(key) == default:  # defaults left out: older plans keep their hash
                 del d[key]
         d["factors"] = [[k, v] for k, v in d["factors"].items()]
@@ -235,8 +291,45 @@ class PlanSpec(BaseModel):
                              sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(payload.encode()).hexdigest()
 
-    def sample(self, n: int | None = None, seed: int = 0) -> PlanTable:
-        """Draw n rows (``n`` may be None for a factorial plan: the full constrained grid)."""
+    def check_engine(self, spec) -> PlanSpec:
+        """Refuse cam factors or fixed cams outside the engine's cam authority; return self.
+
+        ``icl_atdc`` / ``ecl_btdc`` (their ``low..high``, the levels of a factorial plan, or a
+        fixed value) must lie
+        within ``spec.valves.intake`` / ``exhaust.centreline_limits_deg`` [deg]; otherwise one
+        line naming the factor, its range and the authority.
+        """
+        for name, valve, unit in _CAM_AUTHORITY:
+            lo, hi = (float(x) for x in getattr(spec.valves, valve).centreline_limits_deg)
+            f = self.factors.get(name)
+            if f is not None and f.kind != "categorical":
+                vals = [float(v) for v in f.levels] \
+                    if f.levels is not None and self.method == "factorial" \
+                    else [float(f.low), float(f.high)]
+                where = f"factors.{name}"
+            elif f is not None:
+                vals = [float(v) for v in f.levels if isinstance(v, int | float)
+                        and not isinstance(v, bool)]
+                where = f"factors.{name}.levels"
+            elif isinstance(self.fixed.get(name), int | float) \
+                    and not isinstance(self.fixed.get(name), bool):
+                vals, where = [float(self.fixed[name])], f"fixed.{name}"
+            else:
+                continue
+            if vals and not (lo <= min(vals) and max(vals) <= hi):
+                shown = f"{min(vals):g}..{max(vals):g}" if len(vals) > 1 else f"{vals[0]:g}"
+                raise PlanError(where, shown, f"outside the engine's cam authority "
+                                f"{lo:g}..{hi:g} {unit} (valves.{valve}.centreline_limits_deg);"
+                                " give a range within it", raw=True)
+        return self
+
+    def sample(self, n: int | None = None, seed: int = 0, spec=None) -> PlanTable:
+        """Draw n rows (``n`` may be None for a factorial plan: the full constrained grid).
+
+        With ``spec`` (an EngineSpec) the plan is first checked against the engine's cam
+        authority (:meth:`check_engine`)."""
+        if spec is not None:
+            self.check_engine(spec)
         if not _is_int(seed) or not 0 <= seed < 2**32:
             raise PlanError(f"seed: {seed!r}: a whole number, 0 to 2**32 - 1")
         if self.method == "factorial":
@@ -270,6 +363,7 @@ class PlanSpec(BaseModel):
         names = list(self.factors)
         seeds = (np.random.default_rng(seed).integers(0, 2**31 - 1, size=total)
                  if self.seed_column else None)
+        load = self._load_columns(cols, total)
         rows = []
         for i in range(total):
             row: dict[str, Any] = {"run_id": i}
@@ -280,13 +374,62 @@ class PlanSpec(BaseModel):
             row.update(self.fixed)
             if seeds is not None:
                 row[self.seed_column] = int(seeds[i])
+            for k, v in load.items():
+                row[k] = v if isinstance(v, str) else float(v[i])
             rows.append(row)
-        extra = [self.seed_column] if self.seed_column else []
+        extra = ([self.seed_column] if self.seed_column else []) + list(load)
         return PlanTable(rows=rows, columns=["run_id", *names, *self.fixed, *extra],
                          plan_hash=self.plan_hash(n, seed), seed=seed, name=self.name,
                          plan_json=self.canonical_json(), kind=self.kind)
 
     # ------------------------------------------------------------------ private
+    def _check_load(self) -> None:
+        used = self.full_load != "curve" or self.load_limits or self.min_bmep_kpa != 0.0
+        if not used:
+            return
+        what = ("full_load" if self.full_load != "curve" else
+                "load_limits" if self.load_limits else "min_bmep_kpa")
+        lf = self.factors.get("load_fraction")
+        if lf is None or lf.kind != "continuous":
+            raise bad(what, "no load_fraction factor", "needs a continuous 'load_fraction' "
+                      "factor (the load as a fraction of full load)")
+        if not (0.0 < lf.low and lf.high <= 1.0):
+            raise bad("factors.load_fraction", f"{lf.low:g}..{lf.high:g}",
+                      "a fraction of full load within (0, 1]")
+        for name in _LOAD_COLUMNS:
+            if name in self.factors or name in self.fixed or name == self.seed_column:
+                raise bad(name, "a factor, fixed input or seed column",
+                          f"reserved for the load options ({what})")
+        if not (math.isfinite(self.min_bmep_kpa) and 0.0 <= self.min_bmep_kpa < MAX_BMEP_KPA):
+            raise bad("min_bmep_kpa", f"{self.min_bmep_kpa!r}",
+                      f"a BMEP in kPa, 0 to below {MAX_BMEP_KPA:g}")
+        if self.min_bmep_kpa > 0.0 and self.full_load != "row":
+            raise bad("min_bmep_kpa", f"{self.min_bmep_kpa:g}", "only with full_load = 'row' "
+                      "(with the full-load curve the loads are known before any run)")
+        for i, lim in enumerate(self.load_limits):
+            v = lim.max_bmep_kpa
+            if not (math.isfinite(v) and self.min_bmep_kpa < v <= MAX_BMEP_KPA):
+                raise bad(f"load_limits[{i}].max_bmep_kpa", f"{v!r}",
+                          f"a BMEP in kPa above min_bmep_kpa ({self.min_bmep_kpa:g}), at most "
+                          f"{MAX_BMEP_KPA:g}")
+            _compile(lim.when, self.factors, f"load_limits[{i}].when")
+
+    def _load_columns(self, cols: Mapping[str, np.ndarray], total: int) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.full_load == "row":
+            out["full_load"] = "row"
+        if self.load_limits:
+            cap = np.full(total, MAX_BMEP_KPA)
+            for i, lim in enumerate(self.load_limits):
+                tree = _compile(lim.when, self.factors, f"load_limits[{i}].when")
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    hit = np.broadcast_to(np.asarray(_eval(tree, cols), dtype=bool), (total,))
+                cap = np.where(hit, np.minimum(cap, lim.max_bmep_kpa), cap)
+            out["bmep_max_kpa"] = cap
+        if self.min_bmep_kpa > 0.0:
+            out["bmep_min_kpa"] = np.full(total, self.min_bmep_kpa)
+        return out
+
     def _map(self, u: np.ndarray, factors: Mapping[str, Factor] | None = None,
              const: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
         out = {}
@@ -462,16 +605,24 @@ def write_plan_table(table: PlanTable, path: str | os.PathLike[str]) -> Path:
 
 def load_fraction_to_bmep(rows: Sequence[Mapping[str, Any]],
                           full_load_bmep_kpa: Callable[[float], float],
-                          fraction_key: str = "load_fraction", rpm_key: str = "rpm"
-                          ) -> list[dict[str, Any]]:
-    """New rows with ``bmep_kpa = load_fraction × full_load_bmep_kpa(rpm)`` (ch. 3.5/5.3)."""
+                          fraction_key: str = "load_fraction", rpm_key: str = "rpm",
+                          max_key: str | None = None) -> list[dict[str, Any]]:
+    """New rows with ``bmep_kpa = load_fraction × full_load_bmep_kpa(rpm)`` (ch. 3.5/5.3).
+
+    With ``max_key`` (the ``bmep_max_kpa`` column that a plan's ``load_limits`` write), a row
+    that has it gets ``load_fraction × min(full load, row[max_key])``: the fraction is of the
+    row's own load range (the blocked-CMV region up to 400 kPa of eq. 5-3).
+    """
     out = []
     for r in rows:
         for k in (fraction_key, rpm_key):
             if k not in r:
                 raise PlanError(f"rows: {k!r}: every row needs {fraction_key!r} and {rpm_key!r}")
         new = dict(r)
-        new["bmep_kpa"] = float(r[fraction_key]) * float(full_load_bmep_kpa(float(r[rpm_key])))
+        ref = float(full_load_bmep_kpa(float(r[rpm_key])))
+        if max_key is not None and r.get(max_key) is not None:
+            ref = min(ref, float(r[max_key]))
+        new["bmep_kpa"] = float(r[fraction_key]) * ref
         out.append(new)
     return out
 
@@ -773,7 +924,8 @@ def _one_line(e: ValidationError) -> str:
     msg = err["msg"]
     if err["type"] == "extra_forbidden":
         model = (Factor if len(loc) == 3 and loc[0] == "factors" else
-                 Constraint if len(loc) == 3 and loc[0] == "constraints" else PlanSpec)
+                 Constraint if len(loc) == 3 and loc[0] == "constraints" else
+                 LoadLimit if len(loc) == 3 and loc[0] == "load_limits" else PlanSpec)
         msg = f"unknown key; allowed keys are {', '.join(model.model_fields)}"
     elif err["type"] == "missing":
         return f"{where}: (missing): required"

@@ -62,6 +62,7 @@ __all__ = [
     "RunResult",
     "Runner",
     "build_engine",
+    "check_cams",
     "get_runner",
     "register_runner",
     "runner_names",
@@ -183,31 +184,115 @@ def _finite(out: Mapping[str, Any], keys: Sequence[str], what: str) -> None:
             raise FloatingPointError(f"diverged: non-finite {what}")
 
 
+WOT_DIA_CM = 4.2
+"""The wide-open throttle of the engine model [cm] (the full load of a ``full_load = "row"``
+row)."""
+
+
 def _run_point(engine, row: dict, warm: Any) -> RunResult:
     """Kind ``point``: one converged operating point (outputs: the operating-point keys plus
-    the applied spark and throttle)."""
+    the applied spark and throttle). A row with ``full_load = "row"`` (plan option) is first
+    run at WOT at its own cams, spark and CMV (:func:`row_full_load_target`)."""
     from enginecal.sim.engine import run_operating_point
     from enginecal.sim.operating_point import OUTPUT_KEYS
 
-    op = operating_point_from_row(row).check_against(engine.spec)
-    sol = run_operating_point(engine, op, warm)
+    extra: dict[str, Any] = {}
+    if row.get("full_load") == "row":
+        sol, extra = row_full_load_target(engine, row, warm)
+    else:
+        op = operating_point_from_row(row).check_against(engine.spec)
+        sol = run_operating_point(engine, op, warm)
     out = {k: sol.outputs[k] for k in OUTPUT_KEYS}
     for k in _POINT_EXTRA:
         out[k] = sol.outputs.get(k)
+    out.update(extra)
     _finite(out, ("bmep_kpa", "air_flow_kg_per_h"), "BMEP or air flow")
     return RunResult(out, sol.warm_start)
 
 
+def row_full_load_target(engine, row: Mapping[str, Any], warm: Any = None,
+                         run=None) -> tuple[Any, dict[str, float]]:
+    """A ``full_load = "row"`` row: WOT at the row's settings, then its BMEP target.
+
+    The engine is run at wide-open throttle (:data:`WOT_DIA_CM`) at the row's speed, cams,
+    spark (a number or ``"mbt"``), CMV and ambient; the target is ``load_fraction ×
+    min(WOT BMEP, bmep_max_kpa)`` and the point is solved for it, warm-started from the WOT
+    run. A target within the BMEP solver's tolerance of WOT (0.5 %, or 1 kPa) is the WOT run
+    itself (a fresh solve could land a cycle-tolerance above or below it).
+
+    Returns the solution and ``{"full_load_bmep_kpa", "bmep_target_kpa"}`` [kPa]. Raises a
+    one-line ValueError (the campaign records the row as failed with it) when the target is
+    not above the row's ``bmep_min_kpa`` (default 0): the row's WOT BMEP is too low at that
+    spark and cams for its load fraction. ``run`` replaces
+    :func:`enginecal.sim.engine.run_operating_point` (tests).
+    """
+    if run is None:
+        from enginecal.sim.engine import run_operating_point as run
+    base = {k: v for k, v in row.items() if k not in ("bmep_kpa", "throttle_dia_cm")}
+    wot_op = operating_point_from_row({**base, "throttle_dia_cm": WOT_DIA_CM})
+    wot_op.check_against(engine.spec)
+    wot = run(engine, wot_op, warm)
+    wot_bmep = float(wot.outputs["bmep_kpa"])
+    lf = float(row["load_fraction"])
+    cap = float(row.get("bmep_max_kpa", math.inf))
+    floor = float(row.get("bmep_min_kpa", 0.0))
+    if not math.isfinite(wot_bmep):
+        raise FloatingPointError("diverged: non-finite BMEP at wide-open throttle")
+    ref = min(wot_bmep, cap)
+    target = lf * ref
+    if not target > floor:
+        raise ValueError(
+            f"bmep_kpa: {target:.0f}: below the minimum load {floor:g} kPa: load fraction "
+            f"{lf:g} of the row's full load {ref:.0f} kPa (WOT at its cams, spark and CMV gives "
+            f"{wot_bmep:.0f} kPa at {wot_op.rpm:g} rpm)")
+    extra = {"full_load_bmep_kpa": wot_bmep, "bmep_target_kpa": target}
+    if wot_bmep - target <= max(0.005 * target, 1.0):
+        wot.outputs["throttle_dia_cm"] = WOT_DIA_CM
+        return wot, extra
+    op = wot_op.model_copy(update={"throttle_dia_cm": None, "bmep_kpa": target})
+    return run(engine, op, wot.warm_start), extra
+
+
+def check_cams(row: Mapping[str, Any], spec) -> None:
+    """Refuse a row whose cams lie outside the engine's cam authority (one line)."""
+    for key, valve, unit in (("icl_atdc", "intake", "deg ATDC"),
+                             ("ecl_btdc", "exhaust", "deg BTDC")):
+        v = row.get(key)
+        if v is None or isinstance(v, bool | str) or not isinstance(v, int | float):
+            continue
+        lo, hi = (float(x) for x in getattr(spec.valves, valve).centreline_limits_deg)
+        if not lo <= float(v) <= hi:
+            raise bad(key, f"{float(v):g} (run {row.get('run_id')})",
+                      f"outside the engine's cam authority {lo:g}..{hi:g} {unit} "
+                      f"(valves.{valve}.centreline_limits_deg)")
+
+
+def _check_point(row: dict, spec) -> None:
+    check_cams(row, spec)
+    basis = row.get("full_load")
+    if basis is not None and basis not in ("curve", "row"):
+        raise bad("full_load", f"{basis!r} (run {row.get('run_id')})", "'curve' or 'row'")
+    if basis == "row" and not isinstance(row.get("load_fraction"), int | float):
+        raise bad("load_fraction", f"{row.get('load_fraction')!r} (run {row.get('run_id')})",
+                  "a full_load = 'row' row needs a load fraction")
+
+
 def _prepare_point(rows: list[dict], spec, options: dict) -> list[dict]:
-    """Rows with ``load_fraction`` get ``bmep_kpa`` = fraction × full-load BMEP(rpm)."""
-    if not any("load_fraction" in r for r in rows):
+    """Rows with ``load_fraction`` get ``bmep_kpa`` = fraction × full-load BMEP(rpm) (of at most
+    the row's ``bmep_max_kpa``); ``full_load = "row"`` rows are left to the run."""
+    if not any("load_fraction" in r and r.get("full_load") != "row" for r in rows):
         return rows
     from enginecal.doe.campaign import full_load_bmep_function
     from enginecal.doe.plan import load_fraction_to_bmep
 
+    curve = [i for i, r in enumerate(rows) if r.get("full_load") != "row"]
     rpms = [float(r["rpm"]) for r in options.get("all_rows", rows)]
     fl = options.get("full_load_bmep") or full_load_bmep_function(spec, min(rpms), max(rpms))
-    return load_fraction_to_bmep(rows, fl)
+    done = load_fraction_to_bmep([rows[i] for i in curve], fl, max_key="bmep_max_kpa")
+    out = list(rows)
+    for i, r in zip(curve, done, strict=True):
+        out[i] = r
+    return out
 
 
 TESTCELL_OUTPUTS = (
@@ -268,7 +353,8 @@ def _check_testcell(row: dict, spec) -> None:
         raise bad("cycles", f"{cycles!r}", "a whole number of cycles, 2 to 10000")
 
 
-register_runner("point", _run_point, prepare=_prepare_point, default_timeout_s=900.0,
+register_runner("point", _run_point, prepare=_prepare_point, check=_check_point,
+                default_timeout_s=900.0,
                 warm_start=True, description="one converged steady operating point")
 register_runner("testcell", _run_testcell, check=_check_testcell, default_timeout_s=3600.0,
                 description="N consecutive cycles of the virtual test cell (COV, LNV, burn "
