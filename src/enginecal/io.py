@@ -385,7 +385,6 @@ def _read_mdf(p: Path, field: str) -> dict[str, np.ndarray]:
     mdf = open_mdf(p, field)
     try:
         cols: dict[str, np.ndarray] = {}
-        n = None
         for name in mdf.channels_db:
             if not name or name.lower() == "time" or name in cols:
                 continue
@@ -398,7 +397,6 @@ def _read_mdf(p: Path, field: str) -> dict[str, np.ndarray]:
             if samples.dtype.kind == "S":
                 samples = np.array([s.decode("utf-8", "replace") for s in samples], dtype=object)
             cols[name] = samples
-            n = samples.size if n is None else n
     finally:
         mdf.close()
     return cols

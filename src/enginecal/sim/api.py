@@ -129,5 +129,4 @@ def simulate(point: OperatingPoint | dict[str, Any] | None = None, *,
     except ValidationError as exc:  # one line per problem, as everywhere else
         raise EnginecalError.many(format_validation_error(exc)) from None
     eng = engine if isinstance(engine, Engine) else engine_for(engine)
-    point.check_against(eng.spec)
     return run_operating_point(eng, point, warm_start, record_traces=record_traces)
