@@ -37,6 +37,13 @@ def _mlp():
                         output="y")
 
 
+def _mlp_log():
+    from enginecal.surrogate import MLPSurrogate
+
+    return MLPSurrogate((4, 4), n_restarts=1, max_epochs=40, seed=1, inputs=["a", "b", "cmv"],
+                        output="y", output_transform="log")
+
+
 def _maf():
     from enginecal.sensors.maf import MafSensor
     from enginecal.surrogate import ErrorCriterion
@@ -189,6 +196,7 @@ class Case:
 
 CASES = [
     Case("mlp", _mlp, _mlp_table),
+    Case("mlp_log_output", _mlp_log, _mlp_table),
     Case("maf_sensor", _maf, _maf_table, min_in_domain=0.97),
     Case("burn_sensor", _burn, _burn_table, min_in_domain=0.97),
     Case("cov", _cov, _cov_table, corrupt_shape=_cov_corrupt_shape,

@@ -192,3 +192,58 @@ def test_mbt_bmep_solve_records_traces_when_the_spark_does_not_settle(monkeypatc
     sol = eng_mod.solve_bmep(None, op, record_traces=True)
     assert calls == [False, False, False, True]
     assert sol.network_traces == "traces" and sol.outputs["spark_btdc"] == 28.0
+
+
+# ------------------------------------------------------------ BMEP target from the WOT run
+def _fake_engine_runs(monkeypatch, noise_kpa=0.0):
+    """A fake engine whose BMEP is a choked-throttle law: BMEP(d) = min(a·d², WOT) − FMEP,
+    with an alternating 'warm-start noise' of ±noise_kpa; the runs are counted."""
+    import types
+
+    import enginecal.sim.engine as E
+
+    calls = []
+
+    def run_mode(engine, op, warm, record_traces=False):
+        d = op.throttle_dia_cm
+        calls.append(d)
+        b = min(180.0 * d * d, 900.0) - 60.0 + noise_kpa * (-1) ** len(calls)
+        return types.SimpleNamespace(outputs={"bmep_kpa": b, "fmep_kpa": 60.0,
+                                              "air_flow_kg_per_h": 0.1 * (b + 60.0)},
+                                     warm_start={"n": len(calls)})
+
+    monkeypatch.setattr(E, "_run_mode", run_mode)
+    return calls
+
+
+@pytest.mark.parametrize("target", [45.0, 150.0, 390.0, 700.0])
+def test_bmep_from_wot_meets_the_tolerance_in_a_few_runs(monkeypatch, spec, target):
+    import types
+
+    from enginecal.sim.engine import solve_bmep_from_wot
+
+    calls = _fake_engine_runs(monkeypatch)
+    wot = types.SimpleNamespace(outputs={"bmep_kpa": 840.0, "fmep_kpa": 60.0,
+                                         "air_flow_kg_per_h": 90.0}, warm_start={"n": 0})
+    op = OperatingPoint(rpm=2000, bmep_kpa=target, spark_btdc=25.0)
+    sol = solve_bmep_from_wot(types.SimpleNamespace(spec=spec), op, wot, 4.2, rel_tol=0.005)
+    assert abs(sol.outputs["bmep_kpa"] - target) <= max(0.005 * target, 1.0)
+    assert len(calls) <= 4, calls  # the bracket search of solve_bmep takes ~10
+    assert sol.outputs["throttle_dia_cm"] == calls[-1]
+
+
+def test_bmep_from_wot_keeps_the_ceiling_and_does_not_chase_noise(monkeypatch, spec):
+    import types
+
+    from enginecal.sim.engine import solve_bmep_from_wot
+
+    calls = _fake_engine_runs(monkeypatch, noise_kpa=4.0)  # ±1 % at 400 kPa
+    wot = types.SimpleNamespace(outputs={"bmep_kpa": 840.0, "fmep_kpa": 60.0,
+                                         "air_flow_kg_per_h": 90.0}, warm_start={"n": 0})
+    op = OperatingPoint(rpm=2000, bmep_kpa=398.0, spark_btdc=25.0)
+    sol = solve_bmep_from_wot(types.SimpleNamespace(spec=spec), op, wot, 4.2, rel_tol=0.002,
+                              bmep_max_kpa=400.0, max_evals=5)
+    # 0.2 % is below the noise: after 5 runs the closest run under the ceiling is returned
+    assert len(calls) == 5
+    assert sol.outputs["bmep_kpa"] <= 400.0
+    assert abs(sol.outputs["bmep_kpa"] - 398.0) <= 0.05 * 398.0

@@ -283,3 +283,42 @@ def test_version_1_files_still_load(fitted, data, tmp_path):
     np.testing.assert_array_equal(m1.in_domain(X[:50]), fitted.in_domain(X[:50]))
     assert m1.get_params() == fitted.get_params()
     assert json.loads(m1.save(tmp_path / "v2.json").read_text())["version"] == 2
+
+
+# ------------------------------------------------------------------ log output transform
+def _skewed_table(n=300, seed=3):
+    rng = np.random.default_rng(seed)
+    a, b = rng.uniform(-1.0, 1.0, n), rng.uniform(0.0, 1.0, n)
+    return {"a": a, "b": b, "y": 10.0 * np.exp(2.0 * a + b * b)}  # 1.4 .. 200, skewed
+
+
+def test_log_output_fits_relative_errors_and_its_gradients_are_exact():
+    t = _skewed_table()
+    m = MLPSurrogate((6, 6), n_restarts=2, max_epochs=200, seed=0, output_transform="log")
+    m.fit(t, "y", inputs=["a", "b"])
+    rel = m.predict(t) / t["y"] - 1.0
+    assert np.max(np.abs(rel)) < 0.02  # ln(y) is quadratic: a small net fits it everywhere
+    x = np.array([0.3, 0.6])
+    v, g = m.value_and_gradient(x)
+    assert v == pytest.approx(float(m.predict({"a": 0.3, "b": 0.6})[0]), rel=1e-12)
+    h = 1e-6
+    fd = [(m.predict({"a": 0.3 + h * (j == 0), "b": 0.6 + h * (j == 1)})[0]
+           - m.predict({"a": 0.3 - h * (j == 0), "b": 0.6 - h * (j == 1)})[0]) / (2 * h)
+          for j in range(2)]
+    np.testing.assert_allclose(g, fd, rtol=1e-6)
+    np.testing.assert_allclose(m.predict_gradient({"a": 0.3, "b": 0.6})[0], fd, rtol=1e-6)
+    assert m.train_rmse_ == pytest.approx(np.sqrt(np.mean((m.predict(t) - t["y"]) ** 2)))
+
+
+def test_log_output_is_saved_and_refuses_a_non_positive_output(tmp_path):
+    t = _skewed_table(120)
+    m = MLPSurrogate((3, 3), n_restarts=1, max_epochs=30, output_transform="log")
+    m.fit(t, "y", inputs=["a", "b"]).save(tmp_path / "m.json")
+    back = MLPSurrogate.load(tmp_path / "m.json")
+    assert back.output_transform == "log"
+    np.testing.assert_array_equal(back.predict(t), m.predict(t))
+    t["y"][5] = 0.0
+    with pytest.raises(ValueError, match=r'^y: 0 \(row 5\): output_transform = "log" needs'):
+        MLPSurrogate((3, 3), output_transform="log").fit(t, "y", inputs=["a", "b"])
+    with pytest.raises(ValueError, match=r"^output_transform: 'sqrt': 'identity' or 'log'"):
+        MLPSurrogate((3, 3), output_transform="sqrt").fit(t, "y", inputs=["a", "b"])

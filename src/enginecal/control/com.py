@@ -313,6 +313,9 @@ _cycle_map_nb = _NUMBA["_cycle_map"]
 # ------------------------------------------------------------------ the model object
 def _net_block(model) -> np.ndarray:
     """Flat block of a fitted :class:`~enginecal.surrogate.MLPSurrogate` (layout of _net)."""
+    if getattr(model, "output_transform", "identity") != "identity":
+        raise bad("model", f"output_transform {model.output_transform!r}",
+                  "the COM's compiled and CasADi forms take identity-output networks")
     h1, h2 = (int(h) for h in model.hidden)
     n_in = int(model.n_features_in_)
     span = model._x_span()

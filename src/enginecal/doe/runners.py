@@ -189,6 +189,14 @@ WOT_DIA_CM = 4.2
 row)."""
 
 
+ROW_BMEP_TOL = 0.02
+"""Placement tolerance of a ``full_load = "row"`` row's BMEP target [-]: the load fraction
+places a DoE row, the BMEP the engine reached is the one recorded (``bmep_kpa``, beside
+``bmep_target_kpa``); 2 % is above the ~1.5 % by which a light-load point converged to the
+cycle tolerance moves with its warm start, so the secant does not chase that noise (a
+row's BMEP is never above its ``bmep_max_kpa``)."""
+
+
 def _run_point(engine, row: dict, warm: Any) -> RunResult:
     """Kind ``point``: one converged operating point (outputs: the operating-point keys plus
     the applied spark and throttle). A row with ``full_load = "row"`` (plan option) is first
@@ -216,9 +224,11 @@ def row_full_load_target(engine, row: Mapping[str, Any], warm: Any = None,
 
     The engine is run at wide-open throttle (:data:`WOT_DIA_CM`) at the row's speed, cams,
     spark (a number or ``"mbt"``), CMV and ambient; the target is ``load_fraction ×
-    min(WOT BMEP, bmep_max_kpa)`` and the point is solved for it, warm-started from the WOT
-    run. A target within the BMEP solver's tolerance of WOT (0.5 %, or 1 kPa) is the WOT run
-    itself (a fresh solve could land a cycle-tolerance above or below it).
+    min(WOT BMEP, bmep_max_kpa)`` and the point is solved for it from the WOT run
+    (:func:`enginecal.sim.engine.solve_bmep_from_wot`: a choked-orifice first guess and secant
+    steps, 2–3 runs where the bracket search took ~10, to within :data:`ROW_BMEP_TOL`). A
+    target within the BMEP solver's tolerance of WOT (0.5 %, or 1 kPa) is the WOT run itself
+    (a fresh solve could land a cycle-tolerance above or below it).
 
     Returns the solution and ``{"full_load_bmep_kpa", "bmep_target_kpa"}`` [kPa]. Raises a
     one-line ValueError (the campaign records the row as failed with it) when the target is
@@ -226,8 +236,14 @@ def row_full_load_target(engine, row: Mapping[str, Any], warm: Any = None,
     spark and cams for its load fraction. ``run`` replaces
     :func:`enginecal.sim.engine.run_operating_point` (tests).
     """
+    solve = None
     if run is None:
         from enginecal.sim.engine import run_operating_point as run
+        from enginecal.sim.engine import solve_bmep_from_wot
+
+        def solve(op, wot):
+            return solve_bmep_from_wot(engine, op, wot, WOT_DIA_CM, rel_tol=ROW_BMEP_TOL,
+                                       bmep_max_kpa=cap)
     base = {k: v for k, v in row.items() if k not in ("bmep_kpa", "throttle_dia_cm")}
     wot_op = operating_point_from_row({**base, "throttle_dia_cm": WOT_DIA_CM})
     wot_op.check_against(engine.spec)
@@ -250,6 +266,8 @@ def row_full_load_target(engine, row: Mapping[str, Any], warm: Any = None,
         wot.outputs["throttle_dia_cm"] = WOT_DIA_CM
         return wot, extra
     op = wot_op.model_copy(update={"throttle_dia_cm": None, "bmep_kpa": target})
+    if solve is not None:
+        return solve(op, wot), extra
     return run(engine, op, wot.warm_start), extra
 
 

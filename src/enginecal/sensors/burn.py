@@ -87,6 +87,12 @@ class BurnDurationSensor(Estimator):
         Structure search (Fig. 3-6): seed of split and weights, held-out share, acceptance
         criterion (default ±5 % for 95 % of the test runs), first and largest hidden size,
         trainings per structure, LM epochs, msereg γ.
+    output_transform : "log" (default): the network learns ln(Δθ₁₀₋₉₀). The burn duration is
+        right-skewed (7–150° CA: ~10° at full load, tens of degrees at light load with early
+        spark); on the duration itself the least squares is dominated by the few slow burns
+        and the ±5 % criterion reached 80 % of test runs, on its logarithm it weighs the
+        relative error evenly (see the build report of scripts/build_calibration_data.py).
+        "identity" is what sensors saved before this option were trained with.
 
     Learned attributes
     ------------------
@@ -123,7 +129,8 @@ class BurnDurationSensor(Estimator):
 
     def __init__(self, *, seed: int = 0, holdout_fraction: float = 0.1,
                  criterion: ErrorCriterion | None = None, start: int = 4, max_hidden: int = 30,
-                 n_restarts: int = 5, max_epochs: int = 300, gamma: float = 1.0):
+                 n_restarts: int = 5, max_epochs: int = 300, gamma: float = 1.0,
+                 output_transform: str = "log"):
         self.seed = seed
         self.holdout_fraction = holdout_fraction
         self.criterion = criterion
@@ -132,6 +139,7 @@ class BurnDurationSensor(Estimator):
         self.n_restarts = n_restarts
         self.max_epochs = max_epochs
         self.gamma = gamma
+        self.output_transform = output_transform
 
     @classmethod
     def from_network(cls, model: MLPSurrogate, *, report: dict | None = None,
@@ -194,7 +202,8 @@ class BurnDurationSensor(Estimator):
         res = structure_search(fit_t, OUTPUT, inputs=list(FEATURES), start=self.start,
                                max_hidden=self.max_hidden, n_restarts=self.n_restarts,
                                max_epochs=self.max_epochs, gamma=self.gamma, criterion=crit,
-                               seed=self.seed, stratify="cmv", progress=progress)
+                               seed=self.seed, stratify="cmv",
+                               output_transform=self.output_transform, progress=progress)
         rep = res.report(fit_t, OUTPUT)
         rep["holdout"] = error_metrics(np.asarray(hold[OUTPUT], dtype=float),
                                        res.model.predict(_features(hold)), crit.tolerance)
@@ -243,7 +252,8 @@ class BurnDurationSensor(Estimator):
     @classmethod
     def _from_state(cls, state: dict[str, Any], params: dict[str, Any],
                     source: str) -> BurnDurationSensor:
-        p = params_from_json(cls, params, source)
+        # files saved before output_transform existed were trained on the burn duration itself
+        p = params_from_json(cls, {"output_transform": "identity", **params}, source)
         return cls.from_network(nested_network(state["model"], f"{source}: model", FEATURES),
                                 report=dict(state.get("report") or {}), **p)
 
@@ -269,10 +279,10 @@ class BurnDurationSensor(Estimator):
 def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.1,
                       criterion: ErrorCriterion | None = None, start: int = 4,
                       max_hidden: int = 30, n_restarts: int = 5, max_epochs: int = 300,
-                      gamma: float = 1.0,
+                      gamma: float = 1.0, output_transform: str = "log",
                       progress: Callable[[dict], None] | None = None) -> BurnDurationSensor:
     """Structure search on campaign runs: ``BurnDurationSensor(**settings).fit(runs)``."""
     return BurnDurationSensor(seed=seed, holdout_fraction=holdout_fraction,
                               criterion=criterion, start=start, max_hidden=max_hidden,
-                              n_restarts=n_restarts, max_epochs=max_epochs,
-                              gamma=gamma).fit(runs, progress=progress)
+                              n_restarts=n_restarts, max_epochs=max_epochs, gamma=gamma,
+                              output_transform=output_transform).fit(runs, progress=progress)

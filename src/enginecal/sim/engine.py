@@ -937,6 +937,88 @@ def _solve_bmep_fixed_spark(engine: Engine, op: OperatingPoint, warm_start: dict
     return sol
 
 
+CHOKED_FLOW_FRACTION = 0.94
+"""Air flow of the default engine's throttle at choked conditions (MAP below ~55 kPa) over the
+ideal choked-orifice flow Cd·A·p₀·ψ*/√(R·T₀) [-]: 0.93–0.96 over the 240 bundled MAF runs at
+30–65 kPa MAP (src/enginecal/sensors/data/maf_reference_runs.parquet). Used only for the
+first guess of :func:`solve_bmep_from_wot`; the secant iterations do not depend on it."""
+
+
+def _choked_throttle_guess_cm(engine: Engine, op: OperatingPoint, air_kg_per_s: float) -> float:
+    """Throttle diameter [cm] whose choked flow is ``air_kg_per_s`` (the ideal compressible
+    orifice, Heywood eq. C.9 at p/p₀ ≤ 0.528, times :data:`CHOKED_FLOW_FRACTION`)."""
+    gamma, r_air = 1.4, 287.0
+    psi = math.sqrt(gamma / (r_air * op.t_amb_k)) * (2.0 / (gamma + 1.0)) ** (
+        (gamma + 1.0) / (2.0 * (gamma - 1.0)))
+    per_area = CHOKED_FLOW_FRACTION * engine.spec.intake.throttle_cd * op.p_amb_kpa * 1e3 * psi
+    return 100.0 * math.sqrt(4.0 * max(air_kg_per_s, 0.0) / (math.pi * per_area))
+
+
+def solve_bmep_from_wot(engine: Engine, op: OperatingPoint, wot: EngineSolution,
+                        wot_dia_cm: float, rel_tol: float = 0.005,
+                        bmep_max_kpa: float = math.inf, max_evals: int = 6) -> EngineSolution:
+    """Converged fixed-spark point at ``op.bmep_kpa`` [kPa] when its wide-open-throttle run
+    ``wot`` (at diameter ``wot_dia_cm`` [cm], same speed, cams, spark, CMV and ambient) is
+    known: the campaign rows of a ``full_load = "row"`` plan.
+
+    The first throttle is the one whose choked flow is the WOT air flow scaled by
+    (target + FMEP)/(WOT BMEP + FMEP) (gross work ∝ trapped air); then secant steps on
+    BMEP(d²) (choked flow is linear in the area), each run warm-started from the previous
+    one, until BMEP is within ``rel_tol`` of the target (or 1 kPa) and not above
+    ``bmep_max_kpa``. About 2–3 runs instead of the ~10 of :func:`solve_bmep`'s bracket and
+    Brent search. A converged point is only periodic to the cycle tolerance (a re-run from
+    another warm start moves BMEP by up to ~1.5 % at light load), so a tolerance much below
+    that makes the secant chase noise: when it has not settled in ``max_evals`` runs the run
+    closest to the target (within the ceiling) is returned, its BMEP being the one recorded;
+    if none is within 5 % the bracket search of :func:`solve_bmep` takes over. Spark "mbt"
+    goes to :func:`solve_bmep`.
+
+    Checked in tests/sim/test_engine.py (meets the tolerance and ceiling on the engine).
+    """
+    target = float(op.bmep_kpa)
+    tol = max(rel_tol * target, 1.0)
+    lo, hi = 0.3, wot_dia_cm
+    if op.spark_btdc == "mbt":
+        return solve_bmep(engine, op, wot.warm_start)
+    fmep = float(wot.outputs.get("fmep_kpa", 0.0))
+    b_wot = float(wot.outputs["bmep_kpa"])
+    air_wot = float(wot.outputs["air_flow_kg_per_h"]) / 3600.0
+    ratio = (target + fmep) / max(b_wot + fmep, 1e-9)
+    d = min(max(_choked_throttle_guess_cm(engine, op, ratio * air_wot), lo), hi)
+    pts = [(hi * hi, b_wot)]
+    warm = wot.warm_start
+    best: tuple[float, float, EngineSolution] | None = None
+    for _ in range(max_evals):
+        p = op.model_copy(update={"throttle_dia_cm": d, "bmep_kpa": None})
+        sol = _run_mode(engine, p, warm)
+        sol.outputs["throttle_dia_cm"] = d
+        warm = sol.warm_start
+        b = float(sol.outputs["bmep_kpa"])
+        if not math.isfinite(b):
+            break
+        if b <= bmep_max_kpa and (best is None or abs(b - target) < best[0]):
+            best = (abs(b - target), d, sol)
+        if abs(b - target) <= tol and b <= bmep_max_kpa:
+            return sol
+        u = d * d
+        pts.append((u, b))
+        # the first step scales u by the gross-work ratio (proportional model through the
+        # origin); then the secant through the two points nearest the target (in u = d²)
+        (u1, b1), (u2, b2) = sorted(pts, key=lambda q: abs(q[1] - target))[:2]
+        if len(pts) == 2 and b + fmep > 0.0:
+            u_new = u * (target + fmep) / (b + fmep)
+        elif b2 != b1:
+            u_new = u1 + (target - b1) * (u2 - u1) / (b2 - b1)
+        else:
+            break
+        if not (math.isfinite(u_new) and u_new > 0.0):
+            break
+        d = min(max(math.sqrt(u_new), lo), hi)
+    if best is not None and best[0] <= 0.05 * target:
+        return best[2]
+    return _solve_bmep_fixed_spark(engine, op, warm, d_guess_cm=d)
+
+
 def run_operating_point(engine: Engine, op: OperatingPoint, warm_start: dict | None = None,
                         record_traces: bool = False) -> EngineSolution:
     """Any operating point: fixed throttle or target BMEP, fixed spark or MBT.

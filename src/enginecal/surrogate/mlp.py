@@ -70,6 +70,11 @@ class MLPSurrogate(Estimator):
         ``max_fail`` epochs without validation improvement, keeping the best weights.
     seed : seed of the initial weights and of the validation split (reproducible).
     mu, mu_dec, mu_inc, mu_max, min_grad : LM settings (MATLAB trainlm defaults).
+    output_transform : "identity" (default) or "log": the network learns ln(y) and predicts
+        exp(network), so its least squares weighs relative errors alike over the range, as
+        the ±5 % criterion does; for a positive, right-skewed output such as a burn duration
+        (tens of degrees at light load beside ~10 at full load) or a fuel flow spanning
+        two decades. ``y_lo_``/``y_hi_`` are then the range of ln(y).
 
     Learned attributes
     ------------------
@@ -118,7 +123,8 @@ class MLPSurrogate(Estimator):
                  validation_fraction: float = 0.15, max_fail: int = 6, seed: int = 0,
                  mu: float = 1e-3, mu_dec: float = 0.1, mu_inc: float = 10.0,
                  mu_max: float = 1e10, min_grad: float = 1e-9,
-                 inputs: Sequence[str] | None = None, output: str | None = None):
+                 inputs: Sequence[str] | None = None, output: str | None = None,
+                 output_transform: str = "identity"):
         self.hidden = hidden
         self.gamma = gamma
         self.n_restarts = n_restarts
@@ -134,6 +140,7 @@ class MLPSurrogate(Estimator):
         self.min_grad = min_grad
         self.inputs = inputs
         self.output = output
+        self.output_transform = output_transform
 
     # ---------------------------------------------------------------- estimator API
     def fit(self, X, y=None, *, inputs: Sequence[str] | None = None,
@@ -161,6 +168,13 @@ class MLPSurrogate(Estimator):
             output = self.output
         Xm, yv, names, cats, out_name = check_training_data(X, y, inputs=inputs, output=output,
                                                             n_params=None)
+        y_phys = yv
+        if self.output_transform == "log":
+            if not (yv > 0.0).all():
+                i = int(np.argmin(yv))
+                raise bad(out_name or "y", f"{yv[i]:g} (row {i})",
+                          'output_transform = "log" needs a positive output')
+            yv = np.log(yv)
         n_in = Xm.shape[1]
         n_p = net.n_parameters(n_in, h1, h2)
         rng = np.random.default_rng(self.seed)
@@ -206,7 +220,7 @@ class MLPSurrogate(Estimator):
         self.domain_ = ValidityDomain.from_training(Xm, self.x_lo_, self.x_hi_,
                                                     categorical=self._categorical_mask())
         pred = self.predict(Xm)
-        self.train_rmse_ = float(np.sqrt(np.mean((pred - yv) ** 2)))
+        self.train_rmse_ = float(np.sqrt(np.mean((pred - y_phys) ** 2)))
         return self
 
     @property
@@ -229,7 +243,8 @@ class MLPSurrogate(Estimator):
     def _predict_matrix(self, Xm: np.ndarray) -> np.ndarray:
         xn = self._normalise_x(Xm)
         yn = net.forward(self.weights_, xn, *self._hidden())
-        return (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
+        z = (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
+        return np.exp(z) if self.output_transform == "log" else z
 
     def predict_gradient(self, X) -> np.ndarray:
         """d(output)/d(input) in physical units per input unit, shape (N, i), analytic
@@ -259,9 +274,13 @@ class MLPSurrogate(Estimator):
         """d(output)/d(input) in physical units, shape (N, i) (analytic back-propagation);
         categorical inputs are differentiated w.r.t. their codes."""
         self._check_fitted("gradient")
-        xn = self._normalise_x(self._matrix(X))
+        Xm = self._matrix(X)
+        xn = self._normalise_x(Xm)
         g = net.input_gradient(self.weights_, xn, *self._hidden())
-        return g * (2.0 / self._x_span()) * ((self.y_hi_ - self.y_lo_) / 2.0)
+        g = g * (2.0 / self._x_span()) * ((self.y_hi_ - self.y_lo_) / 2.0)
+        if self.output_transform == "log":  # d exp(z)/dx = exp(z)·dz/dx
+            g = g * self._predict_matrix(Xm)[:, None]
+        return g
 
     def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
         """One point (length-i vector, physical units): output and its input gradient.
@@ -278,6 +297,9 @@ class MLPSurrogate(Estimator):
             raise ValueError(f"x: shape {x.shape}: expected ({c[0]},)")
         g = np.empty(c[0])
         v = net.value_and_gradient_one(x, c[1], c[0], c[2], c[3], c[4], c[5], c[6], c[7], g)
+        if self.output_transform == "log":
+            v = float(np.exp(v))
+            g *= v
         return v, g
 
     def in_domain(self, X) -> np.ndarray:
@@ -312,6 +334,8 @@ class MLPSurrogate(Estimator):
             raise ValueError(f"n_restarts: {self.n_restarts!r}: must be an integer >= 1")
         if not (isinstance(self.max_epochs, int) and self.max_epochs >= 1):
             raise ValueError(f"max_epochs: {self.max_epochs!r}: must be an integer >= 1")
+        if self.output_transform not in ("identity", "log"):
+            raise bad("output_transform", repr(self.output_transform), "'identity' or 'log'")
         if self.early_stopping and not 0.0 < self.validation_fraction < 0.5:
             raise ValueError(f"validation_fraction: {self.validation_fraction!r}: must be "
                              "within (0, 0.5)")

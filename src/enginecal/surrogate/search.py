@@ -142,7 +142,7 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
                      step: int = 1, n_restarts: int = 3, test_fraction: float = 0.2,
                      criterion: ErrorCriterion | None = None, gamma: float = 1.0,
                      max_epochs: int = 300, early_stopping: bool = False, seed: int = 0,
-                     stratify: str | None = None,
+                     stratify: str | None = None, output_transform: str = "identity",
                      progress: Callable[[dict], None] | None = None) -> SearchResult:
     """Grow h1 = h2 = h from ``start`` by ``step`` until a training meets ``criterion``.
 
@@ -174,7 +174,8 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
         accepted = None
         for r in range(n_restarts):
             m = MLPSurrogate((h, h), gamma=gamma, n_restarts=1, max_epochs=max_epochs,
-                             early_stopping=early_stopping, seed=seed * 1000 + h * 37 + r)
+                             early_stopping=early_stopping, seed=seed * 1000 + h * 37 + r,
+                             output_transform=output_transform)
             try:
                 m.fit(table_tr, yv[tr], inputs=names, output=out_name)
             except ValueError as exc:
