@@ -964,14 +964,14 @@ def solve_bmep_from_wot(engine: Engine, op: OperatingPoint, wot: EngineSolution,
     The first throttle is the one whose choked flow is the WOT air flow scaled by
     (target + FMEP)/(WOT BMEP + FMEP) (gross work ∝ trapped air); then secant steps on
     BMEP(d²) (choked flow is linear in the area), each run warm-started from the previous
-    one, until BMEP is within ``rel_tol`` of the target (or 1 kPa) and not above
-    ``bmep_max_kpa``. About 2–3 runs instead of the ~10 of :func:`solve_bmep`'s bracket and
-    Brent search. A converged point is only periodic to the cycle tolerance (a re-run from
-    another warm start moves BMEP by up to ~1.5 % at light load), so a tolerance much below
-    that makes the secant chase noise: when it has not settled in ``max_evals`` runs the run
-    closest to the target (within the ceiling) is returned, its BMEP being the one recorded;
-    if none is within 5 % the bracket search of :func:`solve_bmep` takes over. Spark "mbt"
-    goes to :func:`solve_bmep`.
+    one (the first from a cold start at the estimated MAP), until BMEP is within ``rel_tol``
+    of the target (or 1 kPa) and not above ``bmep_max_kpa``. About 2–3 runs instead of the
+    ~10 of :func:`solve_bmep`'s bracket and Brent search. A converged point is only periodic
+    to the cycle tolerance (a re-run from another warm start moves BMEP by up to ~1.5 % at
+    light load), so a tolerance much below that makes the secant chase noise: when it has
+    not settled in ``max_evals`` runs the run closest to the target (within the ceiling) is
+    returned, its BMEP being the one recorded; if none is within 5 % the bracket search of
+    :func:`solve_bmep` takes over. Spark "mbt" goes to :func:`solve_bmep`.
 
     Checked in tests/sim/test_engine.py (meets the tolerance and ceiling on the engine).
     """
@@ -986,7 +986,10 @@ def solve_bmep_from_wot(engine: Engine, op: OperatingPoint, wot: EngineSolution,
     ratio = (target + fmep) / max(b_wot + fmep, 1e-9)
     d = min(max(_choked_throttle_guess_cm(engine, op, ratio * air_wot), lo), hi)
     pts = [(hi * hi, b_wot)]
-    warm = wot.warm_start
+    # the first part-load run starts cold (intake preset to the estimated MAP): from the WOT
+    # state the plenum has to empty, which took twice the cycles (20 against 11 at 2000 rpm,
+    # 140 kPa BMEP); the later runs start from the previous one
+    warm = None
     best: tuple[float, float, EngineSolution] | None = None
     for _ in range(max_evals):
         p = op.model_copy(update={"throttle_dia_cm": d, "bmep_kpa": None})

@@ -1,0 +1,128 @@
+"""Regenerate the bundled calibration data of the default engine (src/enginecal/calibration/data).
+
+1. runs (or resumes) the calibration campaign: plan ``calibration`` (dissertation eq. 5-3:
+   700–6000 rpm, load fraction 0.05–1 of the row's own full load, ICL 100–130, ECL 91–126,
+   spark 0–50, blocked CMV only at ≤ 3000 rpm and ≤ 400 kPa), ``--n`` rows (default 1000,
+   seed 5) into ``work/calibration_campaign/calibration.sqlite`` — kill it at any time, the
+   next call resumes — and exports it to ``calibration_runs.parquet``;
+2. trains the inverse networks of §5.3 (``fuel_inverse.json``, ``map_inverse.json``,
+   ``burn_inverse.json``) on it and on the sensor campaigns' reference-ambient runs inside
+   the same domain (:mod:`enginecal.calibration.inverse`), each validated on 10 % of the
+   calibration runs held out of its structure search, and draws their parity figure
+   (Figs. 5-6 to 5-8) to ``docs/figures/calibration_parity.png``;
+3. with ``--burn-sensor`` also rebuilds the sensors' burn-duration network
+   (src/enginecal/sensors/data/burn_sensor.json) with the calibration runs added to its
+   training data and its output learned on a log scale (the two causes of its 80 %: its
+   runs sat mostly at high MAP, where the MAF campaigns' throttle placement puts them, and
+   the raw duration's long tail dominated the least squares).
+
+    python scripts/build_calibration_data.py [--n 1000] [--workers 2] [--skip-campaign]
+                                             [--burn-sensor]
+
+The campaign takes about 10 s per row and worker on this kind of machine (each row runs at
+wide-open throttle first, then at its load); step 2 a few minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "src/enginecal/calibration/data"
+SENSOR_DATA = ROOT / "src/enginecal/sensors/data"
+WORK = ROOT / "work/calibration_campaign"
+FIGURES = ROOT / "docs/figures"
+SEED = 5
+NETWORK_SETTINGS = {"seed": 0, "max_hidden": 20, "n_restarts": 3}
+
+
+def main() -> None:
+    from enginecal.calibration.inverse import (
+        INVERSE_OUTPUTS,
+        calibration_training_table,
+        fit_inverse_network,
+        parity_figure,
+    )
+    from enginecal.calibration.problem import Bounds
+    from enginecal.doe.campaign import run_campaign
+    from enginecal.doe.plan import load_plan
+    from enginecal.doe.results import read_runs
+    from enginecal.doe.store import export_store
+    from enginecal.engines.spec import load_engine
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--skip-campaign", action="store_true",
+                    help="only export the existing store and retrain")
+    ap.add_argument("--burn-sensor", action="store_true",
+                    help="also rebuild the sensors' burn-duration network")
+    args = ap.parse_args()
+    spec = load_engine()
+    WORK.mkdir(parents=True, exist_ok=True)
+    DATA.mkdir(parents=True, exist_ok=True)
+    store = WORK / "calibration.sqlite"
+    if not args.skip_campaign:
+        table = load_plan("calibration").sample(args.n, seed=SEED, spec=spec)
+        table.to_parquet(WORK / "calibration_plan.parquet")
+        run_campaign(table, store, spec, workers=args.workers, timeout_s=400.0)
+    runs_file = export_store(store, DATA / "calibration_runs.parquet")
+    runs, counts = read_runs([runs_file])
+    print(f"calibration runs: {counts}", flush=True)
+    bounds = Bounds.from_spec(spec)
+    cal = calibration_training_table(runs, bounds, source="calibration")
+    sensor_runs, _sensor_counts = read_runs(
+        [SENSOR_DATA / f"{n}_runs.parquet" for n in ("maf_reference", "maf_reference2", "burn")])
+    sensor = calibration_training_table(sensor_runs, bounds, source="sensor_campaigns")
+    print(f"training rows: {len(cal['rpm'])} calibration, {len(sensor['rpm'])} from the "
+          "sensor campaigns", flush=True)
+    models = {}
+    for role in INVERSE_OUTPUTS:
+        model = fit_inverse_network(
+            [cal, sensor], role, **NETWORK_SETTINGS, progress=lambda r: print(
+                f"  {r['structure']} #{r['restart']}: {r['test_within']:.3f} {r['reason']}",
+                flush=True))
+        model.extra_["report"]["campaign_counts"] = counts
+        model.save(DATA / f"{role}_inverse.json")
+        models[role] = model
+        h = model.extra_["report"]["holdout"]
+        print(f"{role}: {model.structure_}, held-out {h['within']:.1%} of {h['n']} within ±5 % "
+              f"(rel. RMS {h['rel_rmse']:.3f})", flush=True)
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    parity_figure(models, FIGURES / "calibration_parity.png",
+                  "Inverse networks on held-out calibration runs (dissertation Figs. 5-6 to 5-8)")
+    if args.burn_sensor:
+        rebuild_burn_sensor(runs)
+
+
+def rebuild_burn_sensor(calibration_runs: dict) -> None:
+    """The sensors' burn network on the burn and MAF-reference campaigns plus the calibration
+    runs (same six inputs; the calibration runs fill the light loads)."""
+    import numpy as np
+
+    from enginecal.doe.results import read_runs
+    from enginecal.sensors.burn import BURN_INPUTS, build_burn_sensor
+
+    sensor_runs, counts = read_runs([SENSOR_DATA / f"{n}_runs.parquet"
+                                     for n in ("burn", "maf_reference", "maf_reference2")])
+    need = (*BURN_INPUTS, "burn_10_90_deg", "imep_net_kpa")
+    runs = {k: np.concatenate([np.asarray(sensor_runs[k], dtype=object),
+                               np.asarray(calibration_runs[k], dtype=object)]) for k in need}
+    for k in need:
+        if k != "cmv":
+            runs[k] = runs[k].astype(float)
+    counts["calibration_rows"] = len(calibration_runs["rpm"])
+    burn = build_burn_sensor(runs, seed=0, max_hidden=16, progress=lambda r: print(
+        f"  burn sensor {r['structure']} #{r['restart']}: {r['test_within']:.3f}", flush=True))
+    burn.report["runs"] = counts
+    burn.save(SENSOR_DATA / "burn_sensor.json")
+    r = burn.report
+    print(json.dumps({"burn_sensor": burn.model.structure_, "criterion_met": r["criterion_met"],
+                      "test_within_5pct": r["test_within_5pct"],
+                      "holdout_within": r["holdout"]["within"]}), flush=True)
+
+
+if __name__ == "__main__":
+    main()

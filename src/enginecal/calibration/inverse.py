@@ -1,0 +1,179 @@
+"""Inverse networks of the calibration (dissertation §5.3, Figs. 5-6 to 5-8).
+
+Each network maps the calibration's operating variables ``(rpm, bmep_kpa, icl_atdc, ecl_btdc,
+spark_btdc, cmv)`` straight to one response at that load — fuel flow ``fuel_flow_kg_per_h``
+[kg/h], manifold pressure ``map_kpa`` [kPa], 10–90 % burn duration ``burn_10_90_deg`` [deg CA]
+— so that the optimiser never iterates on the throttle (the BMEP is an input, the throttle
+the engine needed for it is implied). They are :class:`enginecal.surrogate.MLPSurrogate`
+networks found by the structure search of Fig. 3-6 (Levenberg–Marquardt, h1 = h2 grown until
+≥ 95 % of the search's test runs are within ±5 %), then validated on runs held out of the
+search altogether (``holdout_fraction``, stratified by CMV): that hold-out is the criterion
+reported (the issue's "≥ 95 % of held-out runs within ±5 %").
+
+Training rows: converged runs of a calibration campaign (plan ``calibration``: fixed spark
+0–50° BTDC, load as a fraction of the row's own full load) at the reference ambient, and
+optionally other reference-ambient campaigns of the same engine (the sensor campaigns) inside
+the calibration domain (5-3) — they add rows, the hold-out is drawn from the calibration
+campaign only. Fuel flow and burn duration are learned on their logarithm
+(``output_transform = "log"``): both are positive and right-skewed (fuel 0.3–30 kg/h over the
+map; burn 8–150° CA), and the criterion is relative.
+
+Checked in tests/calibration/test_inverse.py (domain filter, log outputs, hold-out report on
+a synthetic engine) and, for the bundled networks, against their held-out runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from enginecal.errors import bad
+
+__all__ = ["INVERSE_INPUTS", "INVERSE_OUTPUTS", "calibration_training_table",
+           "fit_inverse_network", "parity_figure"]
+
+INVERSE_INPUTS: tuple[str, ...] = ("rpm", "bmep_kpa", "icl_atdc", "ecl_btdc", "spark_btdc",
+                                   "cmv")
+"""The networks' inputs, in order."""
+
+INVERSE_OUTPUTS: dict[str, tuple[str, str]] = {
+    "fuel": ("fuel_flow_kg_per_h", "log"),
+    "map": ("map_kpa", "identity"),
+    "burn": ("burn_10_90_deg", "log"),
+}
+"""Role → (output column, output transform)."""
+
+
+def calibration_training_table(runs: Mapping[str, Any], bounds=None,
+                               source: str = "calibration") -> dict[str, np.ndarray]:
+    """The rows of ``runs`` (columns as arrays) inside the calibration domain, as a table
+    of :data:`INVERSE_INPUTS`, the three outputs and ``source``.
+
+    Kept: finite inputs, positive BMEP (motored and misfired rows have nothing to calibrate),
+    and, with ``bounds`` (:class:`enginecal.calibration.problem.Bounds`), cams and spark
+    inside (5-3) and a blocked CMV only where it is allowed (≤ 3000 rpm, ≤ 400 kPa). Rows
+    without a burn duration (no 90 % point before EVO) keep NaN there; the burn network
+    leaves them out.
+    """
+    need = (*INVERSE_INPUTS, "fuel_flow_kg_per_h", "map_kpa", "burn_10_90_deg")
+    missing = [c for c in need if c not in runs]
+    if missing:
+        raise bad(f"runs.{missing[0]}", "missing column",
+                  "the inverse networks need " + ", ".join(need))
+    cols = {c: np.asarray(runs[c]) for c in need}
+    cmv = cols["cmv"].astype(str)
+    num = {c: np.asarray(cols[c], dtype=float) for c in need if c != "cmv"}
+    keep = np.all([np.isfinite(num[c]) for c in INVERSE_INPUTS if c != "cmv"], axis=0)
+    keep &= num["bmep_kpa"] > 0.0
+    keep &= np.isin(cmv, ("unblocked", "blocked"))
+    if bounds is not None:
+        lo, hi = bounds.lower, bounds.upper
+        for j, c in enumerate(("icl_atdc", "ecl_btdc", "spark_btdc")):
+            keep &= (num[c] >= lo[j] - 1e-9) & (num[c] <= hi[j] + 1e-9)
+        blocked = cmv == "blocked"
+        keep &= ~blocked | bounds.blocked_allowed(num["rpm"], num["bmep_kpa"])
+    out = {c: num[c][keep] for c in num}
+    out["cmv"] = cmv[keep].astype(object)
+    out["source"] = np.full(int(keep.sum()), source, dtype=object)
+    return out
+
+
+def _concat(tables: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    keys = list(tables[0])
+    return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in keys}
+
+
+def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *,
+                        seed: int = 0, holdout_fraction: float = 0.1, start: int = 4,
+                        max_hidden: int = 20, n_restarts: int = 3, max_epochs: int = 300,
+                        holdout_source: str = "calibration", criterion=None,
+                        progress: Callable[[dict], None] | None = None):
+    """The inverse network of ``role`` (``fuel``, ``map``, ``burn``) by the structure search.
+
+    ``tables`` from :func:`calibration_training_table`; ``holdout_fraction`` of the rows of
+    source ``holdout_source`` (stratified by CMV) are kept out of the search and reported in
+    ``model.extra_["report"]["holdout"]`` (n, rmse, rel_rmse, within ±5 %, max rel. error),
+    with the search's own test metrics, the structure history and the row counts per
+    source. Returns the fitted :class:`enginecal.surrogate.MLPSurrogate`.
+    """
+    from enginecal.surrogate import ErrorCriterion, error_metrics, split_indices, structure_search
+
+    if role not in INVERSE_OUTPUTS:
+        raise bad("role", repr(role), "one of " + ", ".join(INVERSE_OUTPUTS))
+    out, transform = INVERSE_OUTPUTS[role]
+    t = _concat(tables)
+    y = np.asarray(t[out], dtype=float)
+    ok = np.isfinite(y) & (y > 0.0 if transform == "log" else np.ones(len(y), bool))
+    t = {k: np.asarray(v)[ok] for k, v in t.items()}
+    src = np.asarray(t["source"]).astype(str)
+    cal = np.nonzero(src == holdout_source)[0]
+    if len(cal) < 20:
+        raise bad("runs", f"{len(cal)} {holdout_source} rows", "at least 20 are needed")
+    groups = (np.asarray(t["cmv"])[cal] == "blocked").astype(int)
+    _, hold_local = split_indices(len(cal), holdout_fraction, seed + 505, groups)
+    hold = np.zeros(len(src), bool)
+    hold[cal[hold_local]] = True
+    fit_t = {k: np.asarray(v)[~hold] for k, v in t.items() if k != "source"}
+    hold_t = {k: np.asarray(v)[hold] for k, v in t.items() if k != "source"}
+    crit = criterion or ErrorCriterion()
+    res = structure_search({k: fit_t[k] for k in (*INVERSE_INPUTS, out)}, out,
+                           inputs=list(INVERSE_INPUTS), start=start, max_hidden=max_hidden,
+                           n_restarts=n_restarts, max_epochs=max_epochs, criterion=crit,
+                           seed=seed, stratify="cmv", output_transform=transform,
+                           progress=progress)
+    model = res.model
+    rep = {k: v for k, v in res.report(fit_t, out).items()
+           if k not in ("train_target", "train_pred", "test_target", "test_pred")}
+    pred = model.predict(hold_t)
+    rep["holdout"] = error_metrics(hold_t[out], pred, crit.tolerance)
+    rep["holdout"]["in_domain"] = float(np.mean(model.in_domain(hold_t)))
+    rep["criterion"] = crit.describe()
+    rep["criterion_met_on_holdout"] = bool(rep["holdout"]["within"] >= crit.fraction)
+    rep["output_transform"] = transform
+    rep["rows"] = {s: int(np.sum(src == s)) for s in sorted(set(src))}
+    rep["holdout_rows"] = {"source": holdout_source, "n": int(hold.sum())}
+    model.extra_ = {"role": role, "report": rep,
+                    "parity": {"y": hold_t[out].tolist(), "pred": pred.tolist(),
+                               "cmv": [str(c) for c in hold_t["cmv"]]}}
+    return model
+
+
+def parity_figure(models: Mapping[str, Any], path, title: str = "") -> Any:
+    """Parity plots of the held-out runs (dissertation Figs. 5-6 to 5-8), one panel per role,
+    ±5 % lines, the share within them in each title; saved to ``path`` (PNG/SVG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from enginecal.io import atomic_path
+
+    roles = [r for r in INVERSE_OUTPUTS if r in models]
+    fig, axes = plt.subplots(1, len(roles), figsize=(4.2 * len(roles), 4.0), squeeze=False)
+    labels = {"fuel": "fuel flow [kg/h]", "map": "MAP [kPa]", "burn": "10–90 % burn [deg CA]"}
+    for ax, role in zip(axes[0], roles, strict=True):
+        ex = models[role].extra_
+        y = np.asarray(ex["parity"]["y"])
+        p = np.asarray(ex["parity"]["pred"])
+        blocked = np.asarray(ex["parity"]["cmv"]) == "blocked"
+        lo, hi = float(min(y.min(), p.min())), float(max(y.max(), p.max()))
+        xs = np.linspace(lo, hi, 2)
+        ax.plot(xs, xs, "k-", lw=0.8)
+        ax.plot(xs, 1.05 * xs, "k--", lw=0.6)
+        ax.plot(xs, 0.95 * xs, "k--", lw=0.6)
+        ax.scatter(y[~blocked], p[~blocked], s=9, label="CMV unblocked")
+        ax.scatter(y[blocked], p[blocked], s=9, marker="^", label="CMV blocked")
+        h = ex["report"]["holdout"]
+        ax.set_title(f"{labels[role]}: {h['within']:.1%} of {h['n']} within ±5 %", fontsize=9)
+        ax.set_xlabel("engine (held out)")
+        ax.set_ylabel("network")
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format=str(path).rsplit(".", 1)[-1])
+    plt.close(fig)
+    return path
