@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench tables sensor-data com-data clean
+.PHONY: demo test test-slow lint bench tables sensor-data calibration-data com-data clean
 
 # Modules whose docstring examples run as doctests in CI (the public API and physics/).
 DOCTEST_MODULES := src/enginecal/__init__.py src/enginecal/errors.py src/enginecal/io.py \
@@ -52,6 +52,12 @@ tables: $(STAMP)
 # src/enginecal/sensors/data/ (about an hour on 2 cores; resumes if interrupted).
 sensor-data: $(STAMP)
 	$(PY) scripts/build_sensor_data.py
+
+# Regenerates the bundled calibration campaign and inverse networks of the default engine in
+# src/enginecal/calibration/data/ and the sensors' burn network (about 1.5-3 h on 2 cores;
+# resumes if interrupted).
+calibration-data: $(STAMP)
+	$(PY) scripts/build_calibration_data.py --burn-sensor
 
 # Regenerates the bundled control-oriented model of the default engine (src/enginecal/control/data/).
 com-data: $(STAMP)

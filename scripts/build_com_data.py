@@ -3,7 +3,10 @@
 1. steady high-fidelity runs on a 240-point Latin hypercube (speed, throttle, cams, spark, CMV)
    and a 100-point one over the scenarios' part-load region
    → ``src/enginecal/control/data/com_runs.parquet`` (``--reuse`` keeps an existing file);
-2. the COM fitted to them → ``src/enginecal/control/data/com_default.json``;
+2. the COM fitted to them, its networks also to the bundled sensor campaigns' reference-ambient
+   runs at the same speeds (:func:`enginecal.control.com_data.sensor_campaign_runs`: ~1200
+   more rows; 340 alone left the torque network at 4–6 % held-out error)
+   → ``src/enginecal/control/data/com_default.json``;
 3. its validation against the high-fidelity transient engine on the chapter 6 step scenarios
    → ``src/enginecal/control/data/com_validation.json``.
 
@@ -19,7 +22,7 @@ import argparse
 import time
 from pathlib import Path
 
-from enginecal.control.com_data import collect_com_dataset
+from enginecal.control.com_data import collect_com_dataset, sensor_campaign_runs
 from enginecal.control.com_fit import fit_com
 from enginecal.control.com_validate import validate_com
 from enginecal.engines.spec import load_engine
@@ -51,9 +54,13 @@ def main() -> None:
         write_table(runs, cols, metadata={"plan": "com", "n": str(args.n),
                                           "n_dense": str(args.n_dense), "seed": str(args.seed)})
     print(f"data: {len(cols['rpm'])} runs ({time.perf_counter() - t0:.0f} s)", flush=True)
-    com = fit_com(spec, cols, seed=args.seed)
+    rpm = [float(v) for v in cols["rpm"]]
+    extra = sensor_campaign_runs((0.95 * min(rpm), 1.05 * max(rpm)))
+    print(f"extra: {len(extra['rpm'])} reference-ambient sensor-campaign runs", flush=True)
+    com = fit_com(spec, cols, seed=args.seed, extra=extra)
     com.save(DATA / "com_default.json")
-    print("networks:", {k: round(v["rel_rmse"], 4) for k, v in com.info["networks"].items()},
+    print("networks:", {k: (v["structure"], round(v["holdout"]["rel_rms_above_20pct_of_max"], 4))
+                        for k, v in com.info["networks"].items()},
           "throttle rel rms:", round(com.info["throttle_fit"]["rel_rms"], 4), flush=True)
     if args.no_validate:
         return

@@ -17,10 +17,12 @@ Per engine cycle (δ = 120/N s) the COM advances
 and reports, from the networks for torque, residual fraction, bsfc and NOx (6-9 … 6-11, with
 spark), evaluated at the cycle-mean state: brake torque, MAP, residual fraction, bsfc, NOx,
 air and fuel per cylinder. Inside a cycle the manifold pressure is integrated with ``n_sub``
-steps of Alexander's L-stable two-stage SDIRK method (second order; each stage solved by three
-Newton steps) at the cycle's speed: near wide-open throttle the filling is stiff (the orifice
-flow's slope grows without bound as P_m → p_0), which explicit Runge–Kutta steps of a cycle
-cannot follow.
+steps of Alexander's L-stable two-stage SDIRK method (second order; each stage solved by
+three Newton steps on the exact orifice) at the cycle's speed, with the cylinders' air flow
+taken linear in MAP over the cycle (the network and its exact derivative at the cycle's
+start, forward mode): near wide-open throttle the filling is stiff (the orifice flow's slope
+grows without bound as P_m → p_0), which explicit Runge–Kutta steps of a cycle cannot follow,
+and a linearly implicit (Rosenbrock) step overshot ambient on a 10→80° step.
 
 The cycle map is written once (:func:`_cycle_map`, scalar arithmetic and ``tanh``/``sqrt``/
 ``fmin``/``fmax`` only) and instantiated twice from the same code object: compiled by numba
@@ -71,10 +73,16 @@ DEFAULT_COM_FILE = "com_default.json"
 LOAD_DYNO, LOAD_FREE = 0.0, 1.0
 SDIRK_GAMMA = 1.0 - 1.0 / math.sqrt(2.0)
 PR_LIN = 0.98  # above this pressure ratio the throttle's Ψ is linear in (1 − P_m/p_0)
-WORK_SIZE = 72  # scratch: first hidden layer (h1 ≤ 64), then up to 6 normalised inputs
+WORK_SIZE = 136  # scratch: layer 1 (h1 ≤ 64), 6 normalised inputs, layer 1 d/da1 (72..135)
 
 
 # ------------------------------------------------------------------ the one definition
+def _tanh_by_exp(s):
+    """tanh s = 1 − 2/(e^{2s} + 1): the same function to rounding, about half the time of
+    libm's tanh in the compiled form (exp is the cheaper primitive); both forms use it."""
+    return 1.0 - 2.0 / (exp(2.0 * s) + 1.0)  # noqa: F821 - bound per form
+
+
 def _net(p, off, a0, a1, a2, a3, a4, a5, work):
     """A tanh–tanh–linear network block of ``p`` at offset ``off`` on up to six inputs.
 
@@ -122,6 +130,60 @@ def _net(p, off, a0, a1, a2, a3, a4, a5, work):
     return (y + 1.0) * yhs + ylo
 
 
+def _net_d1(p, off, a0, a1, a2, a3, a4, a5, work):
+    """:func:`_net` and its derivative with respect to its second input ``a1``: (y, dy/da1).
+
+    Forward-mode differentiation through the same layers (d tanh = 1 − tanh²): one pass with
+    the tanh values of the value, against the two passes of a finite difference."""
+    n_in = int(p[off])
+    h1 = int(p[off + 1])
+    h2 = int(p[off + 2])
+    xs = off + 3
+    gs = xs + n_in
+    ylo = p[gs + n_in]
+    yhs = p[gs + n_in + 1]
+    w = gs + n_in + 2
+    b1 = w + h1 * n_in
+    w2 = b1 + h1
+    b2 = w2 + h2 * h1
+    w3 = b2 + h2
+    b3 = w3 + h2
+    for k in range(n_in):
+        if k == 0:
+            a = a0
+        elif k == 1:
+            a = a1
+        elif k == 2:
+            a = a2
+        elif k == 3:
+            a = a3
+        elif k == 4:
+            a = a4
+        else:
+            a = a5
+        work[64 + k] = (a - p[xs + k]) * p[gs + k] - 1.0
+    g1 = p[gs + 1]  # d(normalised a1)/d(a1)
+    for j in range(h1):
+        s = p[b1 + j]
+        for k in range(n_in):
+            s = s + p[w + j * n_in + k] * work[64 + k]
+        t = tanh(s)  # noqa: F821 - bound per form
+        work[j] = t
+        work[72 + j] = (1.0 - t * t) * p[w + j * n_in + 1] * g1
+    y = p[b3]
+    dy = 0.0
+    for j in range(h2):
+        s = p[b2 + j]
+        ds = 0.0
+        for k in range(h1):
+            s = s + p[w2 + j * h1 + k] * work[k]
+            ds = ds + p[w2 + j * h1 + k] * work[72 + k]
+        t = tanh(s)  # noqa: F821
+        y = y + p[w3 + j] * t
+        dy = dy + p[w3 + j] * (1.0 - t * t) * ds
+    return (y + 1.0) * yhs + ylo, dy * yhs
+
+
 def _psi(pr, g):
     """Orifice function Ψ of a pressure ratio in (p_cr … PR_LIN] (isentropic, 6-6)."""
     lpr = log(pr)  # noqa: F821
@@ -146,6 +208,28 @@ def _throttle_flow(p, thr, pm):
     return area * p[P_P0] / sqrt(p[P_R] * p[P_T0]) * psi  # noqa: F821
 
 
+def _throttle_flow_d(p, thr, pm):
+    """:func:`_throttle_flow` [kg/s] and its derivative with respect to ``pm`` [kg/(s Pa)],
+    analytic: zero when choked, dΨ/dpr = (2γ/(γ−1))·((2/γ)·pr^(2/γ−1) − ((γ+1)/γ)·pr^(1/γ))
+    / (2Ψ) between the critical ratio and ``PR_LIN``, the linear segment's slope above. (A
+    difference quotient here carried its rounding into the linearly implicit step, visibly
+    in finite-difference checks of the cycle map.)"""
+    area = p[P_THR_C0] + thr * (p[P_THR_C1] + thr * (p[P_THR_C2] + thr * p[P_THR_C3]))
+    area = fmax(area, p[P_THR_AMIN])  # noqa: F821
+    g = p[P_GAMMA]
+    pr = pm / p[P_P0]
+    pr_c = fmin(fmax(pr, p[P_PCR]), PR_LIN)  # noqa: F821
+    psi_lin = _psi(PR_LIN, g)
+    psi_c = _psi(pr_c, g)
+    psi = psi_c - fmax(pr - PR_LIN, 0.0) * psi_lin / (1.0 - PR_LIN)  # noqa: F821
+    lpr = log(pr_c)  # noqa: F821
+    dpsi_c = (2.0 * g / (g - 1.0)) * ((2.0 / g) * exp((2.0 / g - 1.0) * lpr)  # noqa: F821
+                                      - ((g + 1.0) / g) * exp(lpr / g)) / (2.0 * psi_c)  # noqa: F821
+    dpsi = dpsi_c * (pr > p[P_PCR]) * (pr < PR_LIN) - psi_lin / (1.0 - PR_LIN) * (pr > PR_LIN)
+    k = area * p[P_P0] / sqrt(p[P_R] * p[P_T0])  # noqa: F821
+    return k * psi, k * dpsi / p[P_P0]
+
+
 def _actuator(x0, cmd, t, tau, rate):
     """Exact solution of dx/dt = clip((x_cmd − x)/τ, −r, r) from x0 after time t ≥ 0.
 
@@ -167,33 +251,37 @@ def _actuators(p, x, u, t, act):
     act[3] = _actuator(x[4], u[4], t, 0.01 / p[P_CMV_RATE], p[P_CMV_RATE])
 
 
-def _rhs(p, pm, act, rpm, work):
-    """(dP_m/dt [Pa/s], ṁ_cyl [kg/s], ṁ_thr [kg/s]) at actuator positions ``act``."""
-    mc = _net(p, int(p[P_NET_AIR]), rpm, pm * 1e-3, act[1], act[2], act[3], 0.0, work) / 3600.0
-    mt = _throttle_flow(p, act[0], pm)
-    return p[P_KM] * (mt - mc), mc, mt
+def _air_linear(p, pm, act, rpm, work):
+    """The cylinders' air flow at ``pm`` [Pa] and its slope: (ṁ_cyl [kg/s], dṁ_cyl/dP_m
+    [kg/(s Pa)]) from the air network (6-8) and its exact derivative (:func:`_net_d1`)."""
+    mc, dmc = _net_d1(p, int(p[P_NET_AIR]), rpm, pm * 1e-3, act[1], act[2], act[3], 0.0, work)
+    return mc / 3600.0, dmc * (1e-3 / 3600.0)
 
 
-def _implicit_stage(p, base, hg, act, rpm, work):
-    """Solve P = base + hg·f(P) (three Newton steps, slope by a 1 Pa difference); returns
-    (f(P), ṁ_cyl, ṁ_thr) at the solution."""
+def _implicit_stage(p, base, hg, thr, pm0, mc0, dmc0):
+    """Solve P = base + hg·f(P), f = k_m (ṁ_thr(P) − ṁ_cyl(P)) with the cylinders' flow
+    linear in P about the cycle's start (ṁ_cyl = mc0 + dmc0 (P − pm0)) and the orifice
+    exact; three Newton steps with the analytic slope. Returns (f(P), ṁ_cyl, ṁ_thr)."""
+    km = p[P_KM]
     pm = base
     for _ in range(3):
-        d0, _c0, _q0 = _rhs(p, pm, act, rpm, work)
-        d1, _c1, _q1 = _rhs(p, pm + 1.0, act, rpm, work)
-        res = pm - base - hg * d0
-        pm = pm - res / (1.0 - hg * (d1 - d0))
+        mt, dmt = _throttle_flow_d(p, thr, pm)
+        res = pm - base - hg * km * (mt - mc0 - dmc0 * (pm - pm0))
+        pm = pm - res / (1.0 - hg * km * (dmt - dmc0))
         pm = fmin(fmax(pm, 0.02 * p[P_P0]), 1.2 * p[P_P0])  # noqa: F821
-    _d, mc, mt = _rhs(p, pm, act, rpm, work)
-    return (pm - base) / hg, mc, mt
+    mt = _throttle_flow(p, thr, pm)
+    mc = mc0 + dmc0 * (pm - pm0)
+    return km * (mt - mc), mc, mt
 
 
 def _cycle_map(p, x, u, x_next, y, act, mean, work):
     """One engine cycle of the COM: x → x_next, outputs y (see the module docstring).
 
-    The actuators follow their exact solutions; P_m and the cycle's air and throttle masses
-    are integrated by ``n_sub`` steps of an L-stable two-stage SDIRK method at the cycle's
-    speed.
+    The actuators follow their exact solutions. The cylinders' air flow is the network at the
+    cycle's start pressure and mid-cycle cam and CMV positions, linear in P_m through its exact
+    derivative; with it, P_m and the cycle's air and throttle masses are integrated by
+    ``n_sub`` steps of an L-stable two-stage SDIRK method at the cycle's speed, each stage
+    solved by Newton steps on the exact orifice (cheap: no network in the iterations).
     """
     rpm = x[5]
     dt_cycle = 120.0 / rpm
@@ -205,15 +293,21 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
     mean[0] = 0.5 * pm
     for i in range(4):
         mean[i + 1] = 0.5 * x[i + 1]
+    # one network evaluation (with its MAP derivative) per cycle, against 14 per SDIRK step
+    # with the network inside the Newton iterations: the air flow is close to linear in MAP
+    # over a cycle (speed-density), and exact at every steady state (P_m = pm0 there)
+    _actuators(p, x, u, 0.5 * dt_cycle, act)
+    mc0, dmc0 = _air_linear(p, pm, act, rpm, work)
     t = 0.0
     g = SDIRK_GAMMA
     for _ in range(n_sub):
         # L-stable two-stage SDIRK (Alexander): the manifold is stiff near wide-open throttle
         # (the orifice flow's slope grows without bound as P_m → p_0)
         _actuators(p, x, u, t + g * h, act)
-        k1, c1, q1 = _implicit_stage(p, pm, g * h, act, rpm, work)
+        k1, c1, q1 = _implicit_stage(p, pm, g * h, act[0], x[0], mc0, dmc0)
         _actuators(p, x, u, t + h, act)
-        k2, c2, q2 = _implicit_stage(p, pm + (1.0 - g) * h * k1, g * h, act, rpm, work)
+        k2, c2, q2 = _implicit_stage(p, pm + (1.0 - g) * h * k1, g * h, act[0], x[0], mc0,
+                                     dmc0)
         pm = pm + h * ((1.0 - g) * k1 + g * k2)
         m_air = m_air + h * ((1.0 - g) * c1 + g * c2)
         m_thr = m_thr + h * ((1.0 - g) * q1 + g * q2)
@@ -257,8 +351,9 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
     y[11] = m_thr / dt_cycle * 3600.0
 
 
-_DEFINITION = (_net, _psi, _throttle_flow, _actuator, _actuators, _rhs, _implicit_stage,
-               _cycle_map)
+_DEFINITION = (_tanh_by_exp, _net, _net_d1, _psi, _throttle_flow, _throttle_flow_d,
+               _actuator, _actuators,
+               _air_linear, _implicit_stage, _cycle_map)
 
 
 def _instantiate(namespace: dict) -> dict:
@@ -269,11 +364,12 @@ def _instantiate(namespace: dict) -> dict:
     for f in _DEFINITION:
         out[f.__name__] = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__)
     g.update(out)
+    g["tanh"] = out["_tanh_by_exp"]  # the networks' tanh, as in the compiled form
     return out
 
 
 def _numba_forms():
-    ns = {"tanh": math.tanh, "sqrt": math.sqrt, "fmin": min, "fmax": max, "exp": math.exp,
+    ns = {"tanh": None, "sqrt": math.sqrt, "fmin": min, "fmax": max, "exp": math.exp,
           "log": math.log, "fabs": abs}
     g = {"math": math, **ns, **{k: globals()[k] for k in (
         "P_KM", "P_P0", "P_T0", "P_R", "P_GAMMA", "P_THR_C0", "P_THR_C1", "P_THR_C2",
@@ -286,15 +382,17 @@ def _numba_forms():
         fn = types.FunctionType(f.__code__, g, f.__name__, f.__defaults__)
         fn.__module__ = __name__
         fn.__qualname__ = f"_numba{f.__name__}"
-        compiled[f.__name__] = njit(cache=True)(fn)
+        compiled[f.__name__] = njit(cache=True, error_model="numpy")(fn)
         g[f.__name__] = compiled[f.__name__]
+        if f is _tanh_by_exp:
+            g["tanh"] = compiled[f.__name__]
     return compiled
 
 
 _NUMBA = _numba_forms()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_many(p, x, u, n_cycles, xs, ys):
     """``n_cycles`` cycles from x with input u held: states (n+1, N_X) and outputs (n, N_Y)."""
     act = np.zeros(4)

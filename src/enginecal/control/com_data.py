@@ -126,3 +126,36 @@ def concat_runs(parts: list[dict]) -> dict:
     out = {k: np.concatenate([np.asarray(p[k], dtype=float) for p in parts]) for k in keys}
     out["plan"] = np.concatenate([np.full(len(p["rpm"]), float(i)) for i, p in enumerate(parts)])
     return out
+
+
+def sensor_campaign_runs(rpm_range: tuple[float, float], paths=None) -> dict:
+    """Steady reference-ambient runs of the bundled sensor campaigns (``maf_reference``,
+    ``maf_reference2``, ``burn``: 101.325 kPa, 298.15 K, the default engine) within
+    ``rpm_range`` [rev/min], as extra training rows for the COM networks (:func:`fit_com`'s
+    ``extra``): columns rpm, map_kpa, icl_atdc, ecl_btdc, spark_btdc (the applied spark),
+    cmv (0/1), air_flow_kg_per_h, torque_nm, residual_fraction, bsfc_g_per_kwh,
+    nox_ei_g_per_kg. Only finished, converged runs are kept."""
+    from importlib import resources
+
+    from enginecal.io import read_table
+
+    if paths is None:
+        base = resources.files("enginecal.sensors") / "data"
+        paths = [str(base / f"{n}_runs.parquet")
+                 for n in ("maf_reference", "maf_reference2", "burn")]
+    keep = ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv",
+            "air_flow_kg_per_h", "torque_nm", "residual_fraction", "bsfc_g_per_kwh",
+            "nox_ei_g_per_kg")
+    parts = []
+    for path in paths:
+        t = read_table(path)
+        cols = {k: np.asarray(v) for k, v in t.items()}
+        cols["spark_btdc"] = np.asarray(cols["out_spark_btdc"], dtype=float)
+        cols["cmv"] = (np.asarray(cols["cmv"]).astype(str) == "blocked").astype(float)
+        ok = (np.asarray(cols["status"]).astype(str) == "finished")
+        if "converged" in cols:
+            ok &= np.asarray(cols["converged"], dtype=float) > 0.5
+        rpm = np.asarray(cols["rpm"], dtype=float)
+        ok &= (rpm >= rpm_range[0]) & (rpm <= rpm_range[1])
+        parts.append({k: np.asarray(cols[k], dtype=float)[ok] for k in keep})
+    return {k: np.concatenate([p[k] for p in parts]) for k in keep}

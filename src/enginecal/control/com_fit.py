@@ -61,10 +61,24 @@ def fit_throttle_area(angle_deg, air_kg_per_h, map_kpa, p_amb_pa: float, t_amb_k
     return coef, float(np.sqrt(np.mean(rel**2))), int(keep.sum())
 
 
-def fit_com(spec, data: dict, sections=None, hidden: tuple[int, int] = (8, 8), seed: int = 0,
-            n_restarts: int = 4, gamma: float = 0.99, p_amb_kpa: float = 101.325,
-            t_amb_k: float = 298.15, phi: float = 1.0, n_sub: int = 2) -> ControlOrientedModel:
-    """The COM of ``spec`` fitted to steady high-fidelity ``data`` (columns as arrays)."""
+STRUCTURES = ((8, 8), (10, 10), (12, 12))
+"""Hidden sizes tried per network; the one of lowest held-out RMSE is kept."""
+
+
+def fit_com(spec, data: dict, sections=None, hidden: tuple[int, int] | None = None,
+            seed: int = 0, n_restarts: int = 4, gamma: float = 1.0, p_amb_kpa: float = 101.325,
+            t_amb_k: float = 298.15, phi: float = 1.0, n_sub: int = 2,
+            extra: dict | None = None, holdout_fraction: float = 0.2) -> ControlOrientedModel:
+    """The COM of ``spec`` fitted to steady high-fidelity ``data`` (columns as arrays).
+
+    ``extra``: more steady runs of the same engine at the same ambient (e.g. the sensor
+    campaigns' reference-ambient runs) with the networks' columns (``cmv`` as 0/1 or text);
+    they join the networks' training, not the throttle fit (which needs the plate angle).
+    Each network's size is chosen among :data:`STRUCTURES` (or ``hidden``) by its RMSE on
+    ``holdout_fraction`` of ``data`` held out, then refitted on everything; the held-out
+    errors are kept in ``info["networks"][key]["holdout"]``. γ = 1 (plain mse): with
+    γ = 0.99 the weight penalty cost the torque network 2–3 % relative error.
+    """
     from enginecal.engines.sections_transient import transient_sections
     from enginecal.physics import thermo
     from enginecal.surrogate import MLPSurrogate
@@ -105,23 +119,70 @@ def fit_com(spec, data: dict, sections=None, hidden: tuple[int, int] = (8, 8), s
         "n_sub": float(n_sub),
     }
     networks, fit_info = {}, {}
+    ext = _as_numeric_runs(extra) if extra is not None else None
+    n_data = len(cols["rpm"])
+    from enginecal.surrogate import split_indices
+
+    fit_i, _hold_i = split_indices(n_data, holdout_fraction, seed + 17, None)
     for key, (out, inputs) in NETWORKS.items():
-        mask = np.all([np.isfinite(cols[c]) for c in (*inputs, out)], axis=0)
-        if key == "bsfc":
-            mask &= cols["torque_nm"] > 5.0
-        table = {c: cols[c][mask] for c in (*inputs, out)}
-        model = MLPSurrogate(hidden=hidden, n_restarts=n_restarts, max_epochs=400,
-                             gamma=gamma, seed=seed, inputs=list(inputs),
-                             output=out).fit(table)
+        need = (*inputs, out)
+        parts = [cols] + ([ext] if ext is not None and all(c in ext for c in need) else [])
+        masks = []
+        for part in parts:
+            m = np.all([np.isfinite(part[c]) for c in need], axis=0)
+            if key == "bsfc":
+                m &= part["torque_nm"] > 5.0
+            masks.append(m)
+
+        def table(rows_mask_per_part, parts=parts, need=need):
+            return {c: np.concatenate([part[c][mk] for part, mk in
+                                       zip(parts, rows_mask_per_part, strict=True)])
+                    for c in need}
+
+        in_fit = np.zeros(n_data, bool)
+        in_fit[fit_i] = True
+        search = table([masks[0] & in_fit, *masks[1:]])
+        held = {c: cols[c][masks[0] & ~in_fit] for c in need}
+        best = None
+        for h in ([tuple(hidden)] if hidden is not None else STRUCTURES):
+            model = MLPSurrogate(hidden=h, n_restarts=n_restarts, max_epochs=400, gamma=gamma,
+                                 seed=seed, inputs=list(inputs), output=out).fit(search)
+            err = model.predict(held) - held[out]
+            rmse = float(np.sqrt(np.mean(err ** 2)))
+            if best is None or rmse < best[0]:
+                best = (rmse, h, err)
+        full = table(masks)
+        model = MLPSurrogate(hidden=best[1], n_restarts=n_restarts, max_epochs=400,
+                             gamma=gamma, seed=seed, inputs=list(inputs), output=out).fit(full)
         networks[key] = _net_block(model)
-        y = table[out]
-        pred = model.predict(table)
-        fit_info[key] = {"output": out, "inputs": list(inputs), "rows": int(mask.sum()),
+        y = full[out]
+        pred = model.predict(full)
+        big = np.abs(held[out]) > 0.2 * np.max(np.abs(held[out]))
+        fit_info[key] = {"output": out, "inputs": list(inputs), "rows": len(y),
+                         "rows_extra": int(sum(int(mk.sum()) for mk in masks[1:])),
                          "structure": model.structure_, "train_rmse": model.train_rmse_,
                          "rel_rmse": float(np.sqrt(np.mean((pred - y) ** 2))
                                            / max(np.std(y), 1e-12)),
+                         "holdout": {"rows": len(best[2]), "rmse": best[0],
+                                     "rel_rms_above_20pct_of_max": float(np.sqrt(np.mean(
+                                         (best[2][big] / held[out][big]) ** 2)))},
                          "input_lo": model.x_lo_.tolist(), "input_hi": model.x_hi_.tolist()}
     info = {"engine": spec.name, "rows": len(cols["rpm"]),
+            "rows_extra": 0 if ext is None else len(ext["rpm"]),
             "throttle_fit": {"rel_rms": rel_rms, "rows": n_thr}, "networks": fit_info,
             "seed": seed}
     return ControlOrientedModel(scalars, networks, info)
+
+
+def _as_numeric_runs(runs: dict) -> dict:
+    """Run columns as float arrays, ``cmv`` text ("blocked"/"unblocked") as 1/0."""
+    out = {}
+    for k, v in runs.items():
+        a = np.asarray(v)
+        if k == "cmv" and a.dtype.kind in "OUS":
+            a = (a.astype(str) == "blocked").astype(float)
+        try:
+            out[k] = a.astype(float)
+        except (TypeError, ValueError):
+            continue
+    return out
