@@ -38,12 +38,14 @@ def test_training_table_keeps_only_the_calibration_domain():
 def test_fuel_network_is_fitted_on_its_log_and_held_out_on_calibration_rows(tmp_path):
     cal = calibration_training_table(training_table(700, seed=3), _bounds(), "calibration")
     other = calibration_training_table(training_table(300, seed=4), _bounds(), "sensor")
-    m = fit_inverse_network([cal, other], "fuel", start=6, max_hidden=6, n_restarts=1,
-                            max_epochs=120)
+    m = fit_inverse_network([cal, other], "fuel", start=6, max_hidden=6, n_restarts=2,
+                            max_epochs=200)
     rep = m.extra_["report"]
     assert m.output_transform == "log" and m.feature_names_in_ == list(INVERSE_INPUTS)
     assert rep["rows"] == {"calibration": len(cal["rpm"]), "sensor": len(other["rpm"])}
     assert rep["holdout_rows"]["n"] == rep["holdout"]["n"] == round(0.1 * len(cal["rpm"]))
+    # the search judged the structures on calibration rows only (20 % of those not held out)
+    assert rep["n_test"] == pytest.approx(0.2 * (len(cal["rpm"]) - rep["holdout"]["n"]), abs=2)
     # the smooth stand-in engine is learned to well within the ±5 % criterion
     assert rep["holdout"]["within"] >= 0.95 and rep["criterion_met_on_holdout"]
     y, p = np.asarray(m.extra_["parity"]["y"]), np.asarray(m.extra_["parity"]["pred"])

@@ -322,3 +322,13 @@ def test_log_output_is_saved_and_refuses_a_non_positive_output(tmp_path):
         MLPSurrogate((3, 3), output_transform="log").fit(t, "y", inputs=["a", "b"])
     with pytest.raises(ValueError, match=r"^output_transform: 'sqrt': 'identity' or 'log'"):
         MLPSurrogate((3, 3), output_transform="sqrt").fit(t, "y", inputs=["a", "b"])
+
+
+def test_structure_search_judges_on_the_given_test_rows():
+    t = _skewed_table(200)
+    res = structure_search(t, "y", inputs=["a", "b"], start=2, max_hidden=2, n_restarts=1,
+                           max_epochs=20, test_index=list(range(150, 200)))
+    assert res.test_metrics["n"] == 50 and res.train_metrics["n"] == 150
+    assert list(res.test_index) == list(range(150, 200))
+    with pytest.raises(ValueError, match=r"^test_index: 1 rows: need 1 \.\. 199 distinct"):
+        structure_search(t, "y", inputs=["a", "b"], start=2, max_hidden=2, test_index=[200])

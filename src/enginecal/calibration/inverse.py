@@ -8,7 +8,8 @@ the engine needed for it is implied). They are :class:`enginecal.surrogate.MLPSu
 networks found by the structure search of Fig. 3-6 (Levenberg–Marquardt, h1 = h2 grown until
 ≥ 95 % of the search's test runs are within ±5 %), then validated on runs held out of the
 search altogether (``holdout_fraction``, stratified by CMV): that hold-out is the criterion
-reported (the issue's "≥ 95 % of held-out runs within ±5 %").
+reported (the issue's "≥ 95 % of held-out runs within ±5 %"). The search itself judges each
+structure on a further 20 % of the calibration runs (other campaigns' rows only train).
 
 Training rows: converged runs of a calibration campaign (plan ``calibration``: fixed spark
 0–50° BTDC, load as a fraction of the row's own full load) at the reference ambient, and
@@ -117,12 +118,19 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
     hold[cal[hold_local]] = True
     fit_t = {k: np.asarray(v)[~hold] for k, v in t.items() if k != "source"}
     hold_t = {k: np.asarray(v)[hold] for k, v in t.items() if k != "source"}
+    # the search judges each structure on calibration rows only (20 % of those left after
+    # the hold-out): the other campaigns' rows sit mostly at full load and MBT spark, where
+    # the networks are easiest, and would let too small a structure pass
+    src_fit = src[~hold]
+    cal_fit = np.nonzero(src_fit == holdout_source)[0]
+    g_fit = (np.asarray(fit_t["cmv"])[cal_fit] == "blocked").astype(int)
+    _, test_local = split_indices(len(cal_fit), 0.2, seed + 606, g_fit)
     crit = criterion or ErrorCriterion()
     res = structure_search({k: fit_t[k] for k in (*INVERSE_INPUTS, out)}, out,
                            inputs=list(INVERSE_INPUTS), start=start, max_hidden=max_hidden,
                            n_restarts=n_restarts, max_epochs=max_epochs, criterion=crit,
-                           seed=seed, stratify="cmv", output_transform=transform,
-                           progress=progress)
+                           seed=seed, output_transform=transform,
+                           test_index=cal_fit[test_local], progress=progress)
     model = res.model
     rep = {k: v for k, v in res.report(fit_t, out).items()
            if k not in ("train_target", "train_pred", "test_target", "test_pred")}

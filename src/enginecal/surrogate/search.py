@@ -143,6 +143,7 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
                      criterion: ErrorCriterion | None = None, gamma: float = 1.0,
                      max_epochs: int = 300, early_stopping: bool = False, seed: int = 0,
                      stratify: str | None = None, output_transform: str = "identity",
+                     test_index: Sequence[int] | None = None,
                      progress: Callable[[dict], None] | None = None) -> SearchResult:
     """Grow h1 = h2 = h from ``start`` by ``step`` until a training meets ``criterion``.
 
@@ -152,7 +153,9 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
     training of lowest test RMSE ("train several times and keep the best", §3.5.2). If none
     is accepted up to ``max_hidden`` the training of lowest test RMSE is returned with
     ``met = False`` (its history row says why it failed, e.g. overfitted). ``progress``
-    receives each history row.
+    receives each history row. ``test_index`` (row indices) replaces the random split: the
+    structure is then judged on those rows only (e.g. the rows of the campaign the network is
+    for, when other campaigns' rows only add training data).
     """
     crit = criterion or ErrorCriterion()
     if not (isinstance(start, int) and start >= 1 and isinstance(max_hidden, int)
@@ -165,7 +168,14 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
         if stratify not in names:
             raise ValueError(f"stratify: {stratify!r}: not one of the inputs {names}")
         groups = Xm[:, names.index(stratify)]
-    tr, te = split_indices(len(yv), test_fraction, seed, groups)
+    if test_index is None:
+        tr, te = split_indices(len(yv), test_fraction, seed, groups)
+    else:
+        te = np.unique(np.asarray(test_index, dtype=np.int64))
+        if te.size == 0 or te[0] < 0 or te[-1] >= len(yv) or te.size >= len(yv):
+            raise ValueError(f"test_index: {te.size} rows: need 1 .. {len(yv) - 1} distinct "
+                             f"indices within 0 .. {len(yv) - 1}")
+        tr = np.setdiff1d(np.arange(len(yv)), te)
     table_tr = {n: _decode(Xm[tr, j], cats.get(n)) for j, n in enumerate(names)}
     t0 = time.perf_counter()
     history: list[dict] = []
