@@ -94,26 +94,23 @@ def main() -> None:
     parity_figure(models, FIGURES / "calibration_parity.png",
                   "Inverse networks on held-out calibration runs (dissertation Figs. 5-6 to 5-8)")
     if args.burn_sensor:
-        rebuild_burn_sensor(runs)
+        rebuild_burn_sensor(runs_file)
 
 
-def rebuild_burn_sensor(calibration_runs: dict) -> None:
+BURN_SENSOR_SOURCES = ("burn_runs.parquet", "maf_reference_runs.parquet",
+                       "maf_reference2_runs.parquet")
+"""The sensor campaigns the burn network is trained on (in src/enginecal/sensors/data/),
+before the calibration runs."""
+
+
+def rebuild_burn_sensor(calibration_runs_file: Path) -> None:
     """The sensors' burn network on the burn and MAF-reference campaigns plus the calibration
     runs (same six inputs; the calibration runs fill the light loads)."""
-    import numpy as np
-
     from enginecal.doe.results import read_runs
-    from enginecal.sensors.burn import BURN_INPUTS, build_burn_sensor
+    from enginecal.sensors.burn import build_burn_sensor
 
-    sensor_runs, counts = read_runs([SENSOR_DATA / f"{n}_runs.parquet"
-                                     for n in ("burn", "maf_reference", "maf_reference2")])
-    need = (*BURN_INPUTS, "burn_10_90_deg", "imep_net_kpa")
-    runs = {k: np.concatenate([np.asarray(sensor_runs[k], dtype=object),
-                               np.asarray(calibration_runs[k], dtype=object)]) for k in need}
-    for k in need:
-        if k != "cmv":
-            runs[k] = runs[k].astype(float)
-    counts["calibration_rows"] = len(calibration_runs["rpm"])
+    runs, counts = read_runs([*(SENSOR_DATA / n for n in BURN_SENSOR_SOURCES),
+                              calibration_runs_file])
     burn = build_burn_sensor(runs, seed=0, max_hidden=16, progress=lambda r: print(
         f"  burn sensor {r['structure']} #{r['restart']}: {r['test_within']:.3f}", flush=True))
     burn.report["runs"] = counts

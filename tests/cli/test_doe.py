@@ -76,6 +76,19 @@ def test_doe_plan_bad_input(work):
     assert_unchanged(work, snap)
 
 
+def test_doe_plan_refuses_cams_outside_the_engines_authority(work):
+    """A plan whose ECL reaches 90 deg BTDC is refused when sampled for the default engine
+    (exhaust phaser 91..131), in one line, before a row is drawn."""
+    text = SMALL + "[factors.ecl_btdc]\nkind = 'continuous'\nlow = 90.0\nhigh = 120.0\n"
+    (work / "cams.toml").write_text(text)
+    snap = snapshot(work)
+    assert_user_error(["doe", "plan", "--plan", str(work / "cams.toml"), "--n", "3", "--out",
+                       str(work / "cams.parquet")],
+                      r"^error: factors\.ecl_btdc.*: 90.*outside the engine's cam authority "
+                      r"91\.\.131 deg BTDC")
+    assert_unchanged(work, snap)
+
+
 def test_plan_files_with_unknown_keys_nan_and_binary(work):
     cases = {
         "unknown.toml": ("colour = 'red'\n" + SMALL, r"colour: 'red': unknown key"),

@@ -21,10 +21,15 @@ from enginecal.surrogate import error_metrics
 DATA = BUNDLED_SENSOR.parent
 
 
+CALIBRATION_RUNS = DATA.parent.parent / "calibration" / "data" / "calibration_runs.parquet"
+"""The calibration campaign's runs, the burn network's light-load data (as
+scripts/build_calibration_data.py trains it)."""
+
+
 @pytest.fixture(scope="module")
 def runs():
     t, counts = read_runs([DATA / "burn_runs.parquet", DATA / "maf_reference_runs.parquet",
-                           DATA / "maf_reference2_runs.parquet"])
+                           DATA / "maf_reference2_runs.parquet", CALIBRATION_RUNS])
     keep = np.isfinite(np.asarray(t["burn_10_90_deg"], float)) & (
         np.asarray(t["imep_net_kpa"], float) > 0)  # as build_burn_sensor
     return {k: np.asarray(v)[keep] for k, v in t.items()}, counts
@@ -86,3 +91,22 @@ def test_structure_search_on_the_burn_campaign(runs):
     bundled = BurnDurationSensor.load(DATA / "burn_sensor.json")
     assert s.model.structure_ == bundled.model.structure_
     assert s.report["holdout"]["within"] >= 0.75
+
+
+def test_sensor_files_saved_before_the_log_output_load_as_identity(tmp_path, sensor):
+    """A file written before ``output_transform`` existed was trained on the duration itself:
+    it loads with "identity" and predicts as saved."""
+    import json
+
+    d = sensor.to_dict()
+    d["params"].pop("output_transform", None)
+    d["state"]["model"]["params"].pop("output_transform", None)
+    p = tmp_path / "old.json"
+    p.write_text(json.dumps(d))
+    old = BurnDurationSensor.load(p)
+    assert old.get_params()["output_transform"] == "identity"
+    assert old.model.output_transform == "identity"
+    if sensor.model.output_transform == "identity":
+        q = {"rpm": [2000.0], "icl_atdc": [115.0], "ecl_btdc": [111.0], "map_kpa": [50.0],
+             "spark_btdc": [30.0], "cmv": np.array(["unblocked"], dtype=object)}
+        assert old.predict(q) == pytest.approx(sensor.predict(q), rel=1e-12)

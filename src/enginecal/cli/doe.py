@@ -46,8 +46,12 @@ def doe_plan(
                     "position for the stability plan), 1..100000.")],
     out: Annotated[Path, typer.Option("--out", help="Plan table to write (FILE.parquet).")],
     seed: Annotated[int, typer.Option("--seed", help="Seed of the design, 0..4294967295.")] = 0,
+    engine: EngineOpt = None,
 ) -> None:
     """Sample a plan (maximin LHS, Sobol or factorial as the plan file says) to Parquet.
+
+    The plan is checked against the engine it is for (--engine, default the bundled one):
+    cam ranges outside the engine's cam authority are refused here, not at run time.
 
     Example: enginecal doe plan --plan maf --n 200 --seed 0 --out work/plan.parquet
     """
@@ -56,7 +60,8 @@ def doe_plan(
     check_seed(seed)
     dest = check_out(out, "out", inputs=[plan] if plan.endswith(".toml") else (),
                      suffixes=(".parquet",))
-    table = load_plan(plan).sample(n, seed=seed)
+    spec = load_spec(engine)
+    table = load_plan(plan).sample(n, seed=seed, spec=spec)
     table.to_parquet(dest)
     typer.echo(f"plan {table.name} ({table.kind}): {len(table.rows)} runs, seed {seed}, "
                f"hash {table.plan_hash[:12]} -> {out}")

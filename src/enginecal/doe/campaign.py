@@ -19,9 +19,13 @@ ready worker (engine builds are not counted). With Dask the client times a run o
 submission (worker slots are never oversubscribed then) and cancels it.
 
 Load sampling (kind ``point``): rows with ``load_fraction`` get ``bmep_kpa`` = fraction ×
-full-load BMEP at their speed (the dissertation's sampling, docs/design.md §6.3), from a
-full-load curve computed once per campaign (WOT, MBT spark, 500 rpm grid, linear
-interpolation).
+full-load BMEP at their speed (the dissertation's sampling, docs/design.md §6.3). Two bases,
+named by the plan's ``full_load``: ``"curve"`` (default), a full-load curve computed once per
+campaign (WOT, MBT spark, default cams, 500 rpm grid, linear interpolation); ``"row"``, each
+row's own full load — the row is run at wide-open throttle at its own cams, spark and CMV,
+then solved for its fraction of that BMEP (capped by the plan's ``load_limits``;
+:func:`enginecal.doe.runners.row_full_load_target`), so that no target is above what the
+row's settings can reach (the ``calibration`` plan).
 """
 
 from __future__ import annotations
