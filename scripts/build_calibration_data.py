@@ -109,11 +109,13 @@ def rebuild_burn_sensor(calibration_runs_file: Path) -> None:
     from enginecal.doe.results import read_runs
     from enginecal.sensors.burn import build_burn_sensor
 
-    runs, counts = read_runs([*(SENSOR_DATA / n for n in BURN_SENSOR_SOURCES),
-                              calibration_runs_file])
+    files = [*(SENSOR_DATA / n for n in BURN_SENSOR_SOURCES), calibration_runs_file]
+    runs, counts = read_runs(files)
     burn = build_burn_sensor(runs, seed=0, max_hidden=16, progress=lambda r: print(
         f"  burn sensor {r['structure']} #{r['restart']}: {r['test_within']:.3f}", flush=True))
     burn.report["runs"] = counts
+    pkg = SENSOR_DATA.parent.parent  # the paths the tests read them from, package-relative
+    burn.report["sources"] = [str(f.resolve().relative_to(pkg)) for f in files]
     burn.save(SENSOR_DATA / "burn_sensor.json")
     r = burn.report
     print(json.dumps({"burn_sensor": burn.model.structure_, "criterion_met": r["criterion_met"],

@@ -21,15 +21,18 @@ from enginecal.surrogate import error_metrics
 DATA = BUNDLED_SENSOR.parent
 
 
-CALIBRATION_RUNS = DATA.parent.parent / "calibration" / "data" / "calibration_runs.parquet"
-"""The calibration campaign's runs, the burn network's light-load data (as
-scripts/build_calibration_data.py trains it)."""
+PACKAGE = DATA.parent.parent
+SOURCES = ("sensors/data/burn_runs.parquet", "sensors/data/maf_reference_runs.parquet",
+           "sensors/data/maf_reference2_runs.parquet")
+"""The campaigns of a sensor whose report names none (built before
+scripts/build_calibration_data.py added the calibration runs and the ``sources`` entry)."""
 
 
 @pytest.fixture(scope="module")
 def runs():
-    t, counts = read_runs([DATA / "burn_runs.parquet", DATA / "maf_reference_runs.parquet",
-                           DATA / "maf_reference2_runs.parquet", CALIBRATION_RUNS])
+    report = BurnDurationSensor.load(DATA / "burn_sensor.json").report
+    sources = report.get("sources", SOURCES)  # package-relative, in training order
+    t, counts = read_runs([PACKAGE / s for s in sources])
     keep = np.isfinite(np.asarray(t["burn_10_90_deg"], float)) & (
         np.asarray(t["imep_net_kpa"], float) > 0)  # as build_burn_sensor
     return {k: np.asarray(v)[keep] for k, v in t.items()}, counts
