@@ -151,7 +151,8 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
     ``stratify`` if given). For each structure, ``n_restarts`` trainings from independent
     initial weights are made; if any meets the criterion the search ends with the accepted
     training of lowest test RMSE ("train several times and keep the best", §3.5.2). If none
-    is accepted up to ``max_hidden`` the training of lowest test RMSE is returned with
+    is accepted up to ``max_hidden`` the training with the largest share of test points
+    within the criterion's tolerance (then the lowest test RMSE) is returned with
     ``met = False`` (its history row says why it failed, e.g. overfitted). ``progress``
     receives each history row. ``test_index`` (row indices) replaces the random split: the
     structure is then judged on those rows only (e.g. the rows of the campaign the network is
@@ -202,7 +203,9 @@ def structure_search(X, y=None, *, inputs: Sequence[str] | None = None,
             history.append(row)
             if progress:
                 progress(row)
-            key = (-mte["rmse"], mte["within"])
+            # the criterion's own measure first: on a long-tailed output the lowest RMSE
+            # picked a 6-6-6-1 burn network at 73 % within ±5 % over a 6-16-16-1 at 82 %
+            key = (mte["within"], -mte["rmse"])
             if best is None or key > best[0]:
                 best = (key, m, mtr, mte, ok)
             if ok and (accepted is None or mte["rmse"] < accepted[3]["rmse"]):
