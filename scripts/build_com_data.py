@@ -3,9 +3,10 @@
 1. steady high-fidelity runs on a 240-point Latin hypercube (speed, throttle, cams, spark, CMV)
    and a 100-point one over the scenarios' part-load region
    → ``src/enginecal/control/data/com_runs.parquet`` (``--reuse`` keeps an existing file);
-2. the COM fitted to them, its networks also to the bundled sensor campaigns' reference-ambient
-   runs at the same speeds (:func:`enginecal.control.com_data.sensor_campaign_runs`: ~1200
-   more rows; 340 alone left the torque network at 4–6 % held-out error)
+2. the COM fitted to them, its networks also to the reference-ambient runs of the bundled sensor
+   and calibration campaigns at the same speeds
+   (:func:`enginecal.control.com_data.sensor_campaign_runs`: ~1200 rows from the sensor
+   campaigns alone; 340 COM runs left the torque network at 4–6 % held-out error)
    → ``src/enginecal/control/data/com_default.json``;
 3. its validation against the high-fidelity transient engine on the chapter 6 step scenarios
    → ``src/enginecal/control/data/com_validation.json``.
@@ -56,7 +57,8 @@ def main() -> None:
     print(f"data: {len(cols['rpm'])} runs ({time.perf_counter() - t0:.0f} s)", flush=True)
     rpm = [float(v) for v in cols["rpm"]]
     extra = sensor_campaign_runs((0.95 * min(rpm), 1.05 * max(rpm)))
-    print(f"extra: {len(extra['rpm'])} reference-ambient sensor-campaign runs", flush=True)
+    print(f"extra: {len(extra['rpm'])} reference-ambient runs of the sensor and calibration "
+          "campaigns", flush=True)
     com = fit_com(spec, cols, seed=args.seed, extra=extra)
     com.save(DATA / "com_default.json")
     print("networks:", {k: (v["structure"], round(v["holdout"]["rel_rms_above_20pct_of_max"], 4))

@@ -130,7 +130,8 @@ def concat_runs(parts: list[dict]) -> dict:
 
 def sensor_campaign_runs(rpm_range: tuple[float, float], paths=None) -> dict:
     """Steady reference-ambient runs of the bundled sensor campaigns (``maf_reference``,
-    ``maf_reference2``, ``burn``: 101.325 kPa, 298.15 K, the default engine) within
+    ``maf_reference2``, ``burn``) and of the calibration campaign where it is bundled
+    (101.325 kPa, 298.15 K, the default engine) within
     ``rpm_range`` [rev/min], as extra training rows for the COM networks (:func:`fit_com`'s
     ``extra``): columns rpm, map_kpa, icl_atdc, ecl_btdc, spark_btdc (the applied spark),
     cmv (0/1), air_flow_kg_per_h, torque_nm, residual_fraction, bsfc_g_per_kwh,
@@ -143,6 +144,9 @@ def sensor_campaign_runs(rpm_range: tuple[float, float], paths=None) -> dict:
         base = resources.files("enginecal.sensors") / "data"
         paths = [str(base / f"{n}_runs.parquet")
                  for n in ("maf_reference", "maf_reference2", "burn")]
+        cal = resources.files("enginecal.calibration") / "data" / "calibration_runs.parquet"
+        if cal.is_file():  # the calibration campaign: fixed spark 0-50, every load
+            paths.append(str(cal))
     keep = ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv",
             "air_flow_kg_per_h", "torque_nm", "residual_fraction", "bsfc_g_per_kwh",
             "nox_ei_g_per_kg")
