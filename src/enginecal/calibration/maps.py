@@ -123,6 +123,7 @@ class CalibrationResult:
     bounds: Bounds
     limits: RateLimits | None
     stats: dict[str, Any] = field(default_factory=dict)
+    cam_reference: dict[str, float] | None = None
 
     def summary(self) -> dict[str, Any]:
         """Plain-data summary (ratio found, cell counts, timings, smoothing)."""
@@ -153,6 +154,10 @@ class CalibrationResult:
                 "gain_vs_fixed_cam_pct_max": _max(t["bsfc_gain_vs_fixed_cam_pct"][ok]),
             }
         out["objectives"] = per
+        if self.cam_reference is not None:  # the chapter-5 findings with their numbers
+            from enginecal.calibration.findings import chapter5_findings
+
+            out["findings"] = chapter5_findings(t, self.cam_reference)
         if len(per) == 2:  # bsfc cost of the stability objective per cell (Fig. 5-16 b)
             f = {(r, b): v for r, b, v, o in zip(t["rpm"], t["bmep_kpa"], t["bsfc_g_per_kwh"],
                                                  t["objective"], strict=True) if o == "fuel"}
@@ -472,7 +477,8 @@ def calibrate(models: CalibrationModels, rpm: Sequence[float], bmep_kpa: Sequenc
                              if ratio is not None else "n/a",
                              stability=stability, cov_limit_pct=float(cov_limit_pct),
                              high_cov_cells=high, uncovered_cells=uncovered, bounds=bounds,
-                             limits=limits, stats=stats)
+                             limits=limits, stats=stats,
+                             cam_reference=dict(models.cam_reference))
 
 
 def read_maps(path: str | os.PathLike[str], field_name: str = "maps") -> dict[str, np.ndarray]:

@@ -201,6 +201,9 @@ def calibrate_cmd(
         items += [("bsfc cost of stability, mean [%]", summary["stability_cost_pct_mean"]),
                   ("bsfc cost of stability, max [%]", summary["stability_cost_pct_max"])]
     kv_table("calibration", items)
+    for name, f in summary.get("findings", {}).items():
+        verdict = {True: "holds", False: "does not hold", None: "undecided"}[f["holds"]]
+        typer.echo(f"finding {name}: {verdict}: {f['statement']}")
     typer.echo(f"maps: {paths['maps']}")
 
 
