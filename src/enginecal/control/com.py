@@ -83,26 +83,24 @@ def _tanh_by_exp(s):
     return 1.0 - 2.0 / (exp(2.0 * s) + 1.0)  # noqa: F821 - bound per form
 
 
-def _net(p, off, a0, a1, a2, a3, a4, a5, work):
-    """A tanh–tanh–linear network block of ``p`` at offset ``off`` on up to six inputs.
+def _net_head(p, off, a0, a1, a2, a3, a4, a5, work):
+    """Layout of the network block at ``off`` and its normalised inputs (into ``work[64:]``).
 
     Block: [n_in, h1, h2, x_lo(n_in), x_gain(n_in), y_lo, y_half_span, W1, b1, W2, b2, w3, b3]
-    (the weight layout of :mod:`enginecal.surrogate.network`).
+    (the weight layout of :mod:`enginecal.surrogate.network`). Returns the offsets
+    (n_in, h1, h2, gs, w, b1, w2, b2, w3, b3) and (y_lo, y_half_span).
     """
     n_in = int(p[off])
     h1 = int(p[off + 1])
     h2 = int(p[off + 2])
     xs = off + 3
     gs = xs + n_in
-    ylo = p[gs + n_in]
-    yhs = p[gs + n_in + 1]
     w = gs + n_in + 2
     b1 = w + h1 * n_in
     w2 = b1 + h1
     b2 = w2 + h2 * h1
     w3 = b2 + h2
-    b3 = w3 + h2
-    for k in range(n_in):  # normalised inputs into the scratch tail
+    for k in range(n_in):
         if k == 0:
             a = a0
         elif k == 1:
@@ -116,6 +114,14 @@ def _net(p, off, a0, a1, a2, a3, a4, a5, work):
         else:
             a = a5
         work[64 + k] = (a - p[xs + k]) * p[gs + k] - 1.0
+    return n_in, h1, h2, gs, w, b1, w2, b2, w3, w3 + h2, p[gs + n_in], p[gs + n_in + 1]
+
+
+def _net(p, off, a0, a1, a2, a3, a4, a5, work):
+    """A tanh–tanh–linear network block of ``p`` at offset ``off`` on up to six inputs
+    (layout in :func:`_net_head`)."""
+    n_in, h1, h2, _gs, w, b1, w2, b2, w3, b3, ylo, yhs = _net_head(p, off, a0, a1, a2, a3,
+                                                                   a4, a5, work)
     for j in range(h1):
         s = p[b1 + j]
         for k in range(n_in):
@@ -135,33 +141,8 @@ def _net_d1(p, off, a0, a1, a2, a3, a4, a5, work):
 
     Forward-mode differentiation through the same layers (d tanh = 1 − tanh²): one pass with
     the tanh values of the value, against the two passes of a finite difference."""
-    n_in = int(p[off])
-    h1 = int(p[off + 1])
-    h2 = int(p[off + 2])
-    xs = off + 3
-    gs = xs + n_in
-    ylo = p[gs + n_in]
-    yhs = p[gs + n_in + 1]
-    w = gs + n_in + 2
-    b1 = w + h1 * n_in
-    w2 = b1 + h1
-    b2 = w2 + h2 * h1
-    w3 = b2 + h2
-    b3 = w3 + h2
-    for k in range(n_in):
-        if k == 0:
-            a = a0
-        elif k == 1:
-            a = a1
-        elif k == 2:
-            a = a2
-        elif k == 3:
-            a = a3
-        elif k == 4:
-            a = a4
-        else:
-            a = a5
-        work[64 + k] = (a - p[xs + k]) * p[gs + k] - 1.0
+    n_in, h1, h2, gs, w, b1, w2, b2, w3, b3, ylo, yhs = _net_head(p, off, a0, a1, a2, a3,
+                                                                  a4, a5, work)
     g1 = p[gs + 1]  # d(normalised a1)/d(a1)
     for j in range(h1):
         s = p[b1 + j]
@@ -351,7 +332,7 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
     y[11] = m_thr / dt_cycle * 3600.0
 
 
-_DEFINITION = (_tanh_by_exp, _net, _net_d1, _psi, _throttle_flow, _throttle_flow_d,
+_DEFINITION = (_tanh_by_exp, _net_head, _net, _net_d1, _psi, _throttle_flow, _throttle_flow_d,
                _actuator, _actuators,
                _air_linear, _implicit_stage, _cycle_map)
 
