@@ -67,7 +67,8 @@ def main() -> None:
     if not args.skip_campaign:
         table = load_plan("calibration").sample(args.n, seed=SEED, spec=spec)
         table.to_parquet(WORK / "calibration_plan.parquet")
-        run_campaign(table, store, spec, workers=args.workers, timeout_s=400.0)
+        run_campaign(table, store, spec, workers=args.workers, timeout_s=400.0,
+                     retry_failed=True)
     runs_file = export_store(store, DATA / "calibration_runs.parquet")
     runs, counts = read_runs([runs_file])
     print(f"calibration runs: {counts}", flush=True)

@@ -119,3 +119,22 @@ def test_bad_campaign_options_are_one_line(tmp_path, spec):
         with pytest.raises(EnginecalError, match=msg):
             run_campaign(plan, tmp_path / "o.sqlite", spec, progress=False, **kw)
     assert not (tmp_path / "o.sqlite").exists()  # refused before the store is made
+
+
+def test_retry_failed_reruns_only_the_failed_rows(tmp_path, spec):
+    """A row that timed out is run again with --retry-failed (here with a longer timeout);
+    the finished rows are neither rerun nor changed."""
+    store = tmp_path / "r.sqlite"
+    plan = _plan([{"x": 1.0, "sleep_s": 0.0}, {"x": 2.0, "sleep_s": 1.5}])
+    status = run_campaign(plan, store, spec, workers=1, timeout_s=0.5, progress=False)
+    assert status["finished"] == 1 and status["failed"] == 1
+    with RunStore.open_read(store) as s:
+        before = {r["run_id"]: r for r in s.rows()}
+    assert run_campaign(plan, store, spec, workers=1, timeout_s=10.0,
+                        progress=False)["failed"] == 1  # a plain resume keeps the failure
+    status = run_campaign(plan, store, spec, workers=1, timeout_s=10.0, retry_failed=True,
+                          progress=False)
+    assert status == {"finished": 2, "failed": 0, "pending": 0, "failure_reasons": {}}
+    with RunStore.open_read(store) as s:
+        after = {r["run_id"]: r for r in s.rows()}
+    assert after[0] == before[0] and after[1]["y"] == 4.0

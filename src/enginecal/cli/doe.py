@@ -92,6 +92,10 @@ def doe_run(
     allow_mismatch: Annotated[
         bool, typer.Option("--allow-mismatch", help="Add rows to a store of another spec/plan.")
     ] = False,
+    retry_failed: Annotated[
+        bool, typer.Option("--retry-failed", help="Run the plan's failed rows again (e.g. after "
+                                                  "a timeout); finished rows are kept.")
+    ] = False,
 ) -> None:
     """Run the plan's pending rows into the store (resumes; failed runs are recorded).
 
@@ -118,8 +122,8 @@ def doe_run(
     verify_store(store, allow_new=True)
     spec = load_spec(engine)
     status = run_campaign(table, store, spec, workers=workers, timeout_s=timeout_s,
-                          allow_mismatch=allow_mismatch, scheduler=scheduler,
-                          local_cluster=local_cluster)
+                          allow_mismatch=allow_mismatch, retry_failed=retry_failed,
+                          scheduler=scheduler, local_cluster=local_cluster)
     typer.echo(json.dumps(status))
 
 

@@ -374,6 +374,7 @@ def _check_options(workers, timeout_s, local_cluster) -> None:
 
 def run_campaign(plan, store_path: str | Path, spec: EngineSpec, *, workers: int | None = None,
                  timeout_s: float | None = None, allow_mismatch: bool = False,
+                 retry_failed: bool = False,
                  progress: bool = True, full_load_bmep: Callable[[float], float] | None = None,
                  scheduler: str | None = None, local_cluster: int | None = None,
                  dask_client=None) -> dict:
@@ -396,6 +397,9 @@ def run_campaign(plan, store_path: str | Path, spec: EngineSpec, *, workers: int
     allow_mismatch : bool
         Resume a store written for another engine spec, plan or code version (default:
         refused).
+    retry_failed : bool
+        Run the plan's failed rows again (their failure records are replaced by the new
+        outcome; finished rows are never rerun).
     progress : bool
         Show a progress bar (finished / failed runs, rate, ETA).
     full_load_bmep : callable, optional
@@ -458,6 +462,8 @@ def run_campaign(plan, store_path: str | Path, spec: EngineSpec, *, workers: int
                        plan_name=plan.name, code_version=enginecal.__version__,
                        allow_mismatch=allow_mismatch, run_kind=runner.name) as store:
         set_plan_size(store, len(rows))
+        if retry_failed:  # the plan's failed rows are pending again
+            store.forget_failed([r["run_id"] for r in rows])
         todo_ids = set(store.pending([r["run_id"] for r in rows]))
         todo = [r for r in rows if r["run_id"] in todo_ids]
         if todo and runner.prepare is not None:

@@ -445,6 +445,25 @@ class RunStore:
                 out.append(i)
         return out
 
+    def forget_failed(self, run_ids: Iterable[int] | None = None) -> int:
+        """Remove failed runs (all, or those of ``run_ids``) so that a resumed campaign runs
+        them again (``doe run --retry-failed``: after a timeout or a fixed bug). Finished
+        runs are never touched. One committed transaction; returns how many were removed."""
+        conn = self._writable()
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            if run_ids is None:
+                n = conn.execute("DELETE FROM runs WHERE status = 'failed'").rowcount
+            else:
+                ids = [(operator.index(i),) for i in run_ids]
+                n = sum(conn.execute("DELETE FROM runs WHERE status = 'failed' AND run_id = ?",
+                                     i).rowcount for i in ids)
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        return n
+
     def status(self, plan_size: int | None = None) -> dict[str, Any]:
         """``{"finished", "failed", "failure_reasons": {reason: count}}`` plus ``"pending"``
         (plan_size minus stored rows, at least 0) when ``plan_size`` is given. A failed run
