@@ -332,3 +332,25 @@ def test_structure_search_judges_on_the_given_test_rows():
     assert list(res.test_index) == list(range(150, 200))
     with pytest.raises(ValueError, match=r"^test_index: 1 rows: need 1 \.\. 199 distinct"):
         structure_search(t, "y", inputs=["a", "b"], start=2, max_hidden=2, test_index=[200])
+
+
+def test_log_output_is_held_near_its_training_range_far_outside():
+    t = _skewed_table(200)
+    m = MLPSurrogate((4, 4), n_restarts=1, max_epochs=60, output_transform="log")
+    m.fit(t, "y", inputs=["a", "b"])
+    far = {"a": 40.0, "b": -30.0}  # far outside: the linear output extrapolates
+    lo, hi = m._log_bounds()
+    v = float(m.predict(far)[0])
+    assert np.exp(lo) * (1 - 1e-12) <= v <= np.exp(hi) * (1 + 1e-12)
+    z = m.y_lo_ + (m.y_hi_ - m.y_lo_) * 0.5
+    assert lo < z < hi and hi - m.y_hi_ == pytest.approx(0.1 * (m.y_hi_ - m.y_lo_))
+    from enginecal.surrogate import network as net
+
+    xn = m._normalise_x(np.array([[40.0, -30.0]]))
+    z_raw = float((net.forward(m.weights_, xn, 4, 4)[0] + 1.0) * (m.y_hi_ - m.y_lo_) / 2.0
+                  + m.y_lo_)
+    assert v == pytest.approx(np.exp(min(max(z_raw, lo), hi)), rel=1e-12)
+    vv, g = m.value_and_gradient(np.array([40.0, -30.0]))
+    assert vv == pytest.approx(v, rel=1e-12)
+    held = not lo <= z_raw <= hi
+    assert np.all(g == 0.0) == held and np.all(m.predict_gradient(far) == 0.0) == held

@@ -74,7 +74,8 @@ class MLPSurrogate(Estimator):
         exp(network), so its least squares weighs relative errors alike over the range, as
         the ±5 % criterion does; for a positive, right-skewed output such as a burn duration
         (tens of degrees at light load beside ~10 at full load) or a fuel flow spanning
-        two decades. ``y_lo_``/``y_hi_`` are then the range of ln(y).
+        two decades. ``y_lo_``/``y_hi_`` are then the range of ln(y), and ln(y) is held
+        within it widened by :attr:`LOG_MARGIN` at each end.
 
     Learned attributes
     ------------------
@@ -244,7 +245,23 @@ class MLPSurrogate(Estimator):
         xn = self._normalise_x(Xm)
         yn = net.forward(self.weights_, xn, *self._hidden())
         z = (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
-        return np.exp(z) if self.output_transform == "log" else z
+        if self.output_transform != "log":
+            return z
+        return np.exp(np.clip(z, *self._log_bounds()))
+
+    LOG_MARGIN = 0.1
+    """A log-output network's ln(y) is held within its training range widened by this share
+    of the range at each end (exp turns an extrapolated ln(y) into a wild value: a burn
+    network in a sparse corner of its domain gave 1285° CA for 65°); the gradient is zero
+    where it is held."""
+
+    def _log_bounds(self) -> tuple[float, float]:
+        m = self.LOG_MARGIN * (self.y_hi_ - self.y_lo_)
+        return self.y_lo_ - m, self.y_hi_ + m
+
+    def _log_held(self, z: np.ndarray) -> np.ndarray:
+        lo, hi = self._log_bounds()
+        return (z < lo) | (z > hi)
 
     def predict_gradient(self, X) -> np.ndarray:
         """d(output)/d(input) in physical units per input unit, shape (N, i), analytic
@@ -278,8 +295,10 @@ class MLPSurrogate(Estimator):
         xn = self._normalise_x(Xm)
         g = net.input_gradient(self.weights_, xn, *self._hidden())
         g = g * (2.0 / self._x_span()) * ((self.y_hi_ - self.y_lo_) / 2.0)
-        if self.output_transform == "log":  # d exp(z)/dx = exp(z)·dz/dx
-            g = g * self._predict_matrix(Xm)[:, None]
+        if self.output_transform == "log":  # d exp(z)/dx = exp(z)·dz/dx, 0 where z is held
+            yn = net.forward(self.weights_, xn, *self._hidden())
+            z = (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
+            g = g * (self._predict_matrix(Xm) * ~self._log_held(z))[:, None]
         return g
 
     def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
@@ -298,8 +317,10 @@ class MLPSurrogate(Estimator):
         g = np.empty(c[0])
         v = net.value_and_gradient_one(x, c[1], c[0], c[2], c[3], c[4], c[5], c[6], c[7], g)
         if self.output_transform == "log":
-            v = float(np.exp(v))
-            g *= v
+            lo, hi = self._log_bounds()
+            held = not lo <= v <= hi
+            v = float(np.exp(min(max(v, lo), hi)))
+            g *= 0.0 if held else v
         return v, g
 
     def in_domain(self, X) -> np.ndarray:
