@@ -35,7 +35,15 @@ SENSOR_DATA = ROOT / "src/enginecal/sensors/data"
 WORK = ROOT / "work/calibration_campaign"
 FIGURES = ROOT / "docs/figures"
 SEED = 5
-NETWORK_SETTINGS = {"seed": 0, "max_hidden": 20, "n_restarts": 3}
+NETWORK_SETTINGS = {"seed": 0, "start": 8, "max_hidden": 20, "n_restarts": 3}
+"""The search starts at 8 neurons per layer (the dissertation's inverse networks were 6-12-12-1
+and 6-24-24-1): from 4, the fuel network met the search's criterion at 6-5-5-1 on its 178
+test runs but held out only 94.9 % within ±5 % (6-8-8-1 to 6-12-12-1: 96–98 %)."""
+SEARCH_FRACTION = 0.97
+"""The structure search accepts a network when 97 % of its test runs are within ±5 %, so that
+the independent hold-out (~100 runs: ±2 % sampling error at 1 σ) meets the 95 % criterion
+with a margin; searched to 95 %, the fuel and MAP networks stopped at 6-4-4-1 and 6-7-7-1
+with 94.9 % of the hold-out within ±5 %."""
 
 
 def main() -> None:
@@ -59,6 +67,8 @@ def main() -> None:
                     help="only export the existing store and retrain")
     ap.add_argument("--burn-sensor", action="store_true",
                     help="also rebuild the sensors' burn-duration network")
+    ap.add_argument("--roles", default="fuel,map,burn",
+                    help="inverse networks to (re)train (comma list; default all three)")
     args = ap.parse_args()
     spec = load_engine()
     WORK.mkdir(parents=True, exist_ok=True)
@@ -79,10 +89,17 @@ def main() -> None:
     sensor = calibration_training_table(sensor_runs, bounds, source="sensor_campaigns")
     print(f"training rows: {len(cal['rpm'])} calibration, {len(sensor['rpm'])} from the "
           "sensor campaigns", flush=True)
+    from enginecal.surrogate import ErrorCriterion, MLPSurrogate
+
+    crit = ErrorCriterion(fraction=SEARCH_FRACTION)
+    roles = [r for r in args.roles.split(",") if r]
     models = {}
     for role in INVERSE_OUTPUTS:
+        if role not in roles:
+            models[role] = MLPSurrogate.load(DATA / f"{role}_inverse.json")
+            continue
         model = fit_inverse_network(
-            [cal, sensor], role, **NETWORK_SETTINGS, progress=lambda r: print(
+            [cal, sensor], role, **NETWORK_SETTINGS, criterion=crit, progress=lambda r: print(
                 f"  {r['structure']} #{r['restart']}: {r['test_within']:.3f} {r['reason']}",
                 flush=True))
         model.extra_["report"]["campaign_counts"] = counts

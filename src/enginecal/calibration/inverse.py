@@ -90,6 +90,7 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
                         seed: int = 0, holdout_fraction: float = 0.1, start: int = 4,
                         max_hidden: int = 20, n_restarts: int = 3, max_epochs: int = 300,
                         holdout_source: str = "calibration", criterion=None,
+                        holdout_criterion=None,
                         progress: Callable[[dict], None] | None = None):
     """The inverse network of ``role`` (``fuel``, ``map``, ``burn``) by the structure search.
 
@@ -97,7 +98,10 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
     source ``holdout_source`` (stratified by CMV) are kept out of the search and reported in
     ``model.extra_["report"]["holdout"]`` (n, rmse, rel_rmse, within ±5 %, max rel. error),
     with the search's own test metrics, the structure history and the row counts per
-    source. Returns the fitted :class:`enginecal.surrogate.MLPSurrogate`.
+    source. ``criterion`` is the search's acceptance (default ±5 % for 95 % of its test
+    runs), ``holdout_criterion`` the one the hold-out is reported against (default the same
+    ±5 % / 95 %; a stricter search leaves a margin for the hold-out's sampling error).
+    Returns the fitted :class:`enginecal.surrogate.MLPSurrogate`.
     """
     from enginecal.surrogate import ErrorCriterion, error_metrics, split_indices, structure_search
 
@@ -135,10 +139,13 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
     rep = {k: v for k, v in res.report(fit_t, out).items()
            if k not in ("train_target", "train_pred", "test_target", "test_pred")}
     pred = model.predict(hold_t)
-    rep["holdout"] = error_metrics(hold_t[out], pred, crit.tolerance)
+    hcrit = holdout_criterion or ErrorCriterion()
+    rep["holdout"] = error_metrics(hold_t[out], pred, hcrit.tolerance)
     rep["holdout"]["in_domain"] = float(np.mean(model.in_domain(hold_t)))
     rep["criterion"] = crit.describe()
-    rep["criterion_met_on_holdout"] = bool(rep["holdout"]["within"] >= crit.fraction)
+    rep["holdout_criterion"] = (f">= {hcrit.fraction:.0%} of held-out runs within "
+                                f"±{hcrit.tolerance:.0%}")
+    rep["criterion_met_on_holdout"] = bool(rep["holdout"]["within"] >= hcrit.fraction)
     rep["output_transform"] = transform
     rep["rows"] = {s: int(np.sum(src == s)) for s in sorted(set(src))}
     rep["holdout_rows"] = {"source": holdout_source, "n": int(hold.sum())}
