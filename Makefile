@@ -54,10 +54,9 @@ sensor-data: $(STAMP)
 	$(PY) scripts/build_sensor_data.py
 
 # Regenerates the bundled calibration campaign and inverse networks of the default engine in
-# src/enginecal/calibration/data/ and the sensors' burn network (about 1.5-3 h on 2 cores;
-# resumes if interrupted).
+# src/enginecal/calibration/data/ (about 1-2 h on 2 cores; resumes if interrupted).
 calibration-data: $(STAMP)
-	$(PY) scripts/build_calibration_data.py --burn-sensor
+	$(PY) scripts/build_calibration_data.py
 
 # Regenerates the bundled control-oriented model of the default engine (src/enginecal/control/data/).
 com-data: $(STAMP)

@@ -12,9 +12,12 @@
    (Figs. 5-6 to 5-8) to ``docs/figures/calibration_parity.png``;
 3. with ``--burn-sensor`` also rebuilds the sensors' burn-duration network
    (src/enginecal/sensors/data/burn_sensor.json) with the calibration runs added to its
-   training data and its output learned on a log scale (the two causes of its 80 %: its
-   runs sat mostly at high MAP, where the MAF campaigns' throttle placement puts them, and
-   the raw duration's long tail dominated the least squares).
+   training data and its output learned on a log scale (two causes of its 80 %: its runs sat
+   mostly at high MAP, where the MAF campaigns' throttle placement puts them, and the raw
+   duration's long tail dominated the least squares). Not yet what is bundled: it raises the
+   share within ±5 % (83 % of a hold-out that now includes the light loads) but a few
+   extrapolated corners (late spark, early ICL) give errors of several times the duration,
+   so the hold-out RMSE is 15° against the bundled sensor's 3.9°.
 
     python scripts/build_calibration_data.py [--n 1000] [--workers 2] [--skip-campaign]
                                              [--burn-sensor]

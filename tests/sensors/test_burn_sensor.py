@@ -89,10 +89,20 @@ def test_cov_estimator_fed_by_the_burn_sensor(sensor):
 
 @pytest.mark.slow
 def test_structure_search_on_the_burn_campaign(runs):
+    """The bundled sensor's search is reproduced with its own settings (each try's test share
+    within ±5 % as recorded), and today's rule picks from it the try with the largest share
+    (the sensor itself was kept when that rule came: its pick had the lowest test RMSE)."""
     t, _ = runs
-    s = build_burn_sensor(t, seed=0, max_hidden=16)  # as scripts/build_sensor_data.py
     bundled = BurnDurationSensor.load(DATA / "burn_sensor.json")
-    assert s.model.structure_ == bundled.model.structure_
+    p = bundled.get_params()
+    s = build_burn_sensor(t, **{k: p[k] for k in ("seed", "holdout_fraction", "start",
+                                                  "max_hidden", "n_restarts", "max_epochs",
+                                                  "gamma", "output_transform")})
+    hist = bundled.report["history"]
+    assert [h["test_within"] for h in s.report["history"]] == pytest.approx(
+        [h["test_within"] for h in hist], abs=1e-9)
+    best = max(hist, key=lambda h: (h["test_within"], -h["test_rmse"]))
+    assert s.model.structure_ == best["structure"]
     assert s.report["holdout"]["within"] >= 0.75
 
 

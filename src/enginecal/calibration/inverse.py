@@ -33,7 +33,7 @@ import numpy as np
 from enginecal.errors import bad
 
 __all__ = ["INVERSE_INPUTS", "INVERSE_OUTPUTS", "calibration_training_table",
-           "fit_inverse_network", "parity_figure"]
+           "fit_inverse_network", "parity_figure", "split_holdout"]
 
 INVERSE_INPUTS: tuple[str, ...] = ("rpm", "bmep_kpa", "icl_atdc", "ecl_btdc", "spark_btdc",
                                    "cmv")
@@ -86,6 +86,34 @@ def _concat(tables: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]
     return {k: np.concatenate([np.asarray(t[k]) for t in tables]) for k in keys}
 
 
+def split_holdout(tables: Sequence[Mapping[str, np.ndarray]], role: str, *, seed: int = 0,
+                  holdout_fraction: float = 0.1, holdout_source: str = "calibration"
+                  ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The rows a network of ``role`` is fitted to and its hold-out: ``(table, hold)`` with
+    the rows of a usable output (finite; positive for a log output) and a bool mask of the
+    held-out ones (``holdout_fraction`` of the ``holdout_source`` rows, stratified by CMV,
+    seeded by ``seed``) — what :func:`fit_inverse_network` uses, for re-checking a bundled
+    network on exactly its hold-out."""
+    from enginecal.surrogate import split_indices
+
+    if role not in INVERSE_OUTPUTS:
+        raise bad("role", repr(role), "one of " + ", ".join(INVERSE_OUTPUTS))
+    out, transform = INVERSE_OUTPUTS[role]
+    t = _concat(tables)
+    y = np.asarray(t[out], dtype=float)
+    ok = np.isfinite(y) & (y > 0.0 if transform == "log" else np.ones(len(y), bool))
+    t = {k: np.asarray(v)[ok] for k, v in t.items()}
+    src = np.asarray(t["source"]).astype(str)
+    cal = np.nonzero(src == holdout_source)[0]
+    if len(cal) < 20:
+        raise bad("runs", f"{len(cal)} {holdout_source} rows", "at least 20 are needed")
+    groups = (np.asarray(t["cmv"])[cal] == "blocked").astype(int)
+    _, hold_local = split_indices(len(cal), holdout_fraction, seed + 505, groups)
+    hold = np.zeros(len(src), bool)
+    hold[cal[hold_local]] = True
+    return t, hold
+
+
 def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *,
                         seed: int = 0, holdout_fraction: float = 0.1, start: int = 4,
                         max_hidden: int = 20, n_restarts: int = 3, max_epochs: int = 300,
@@ -105,21 +133,10 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
     """
     from enginecal.surrogate import ErrorCriterion, error_metrics, split_indices, structure_search
 
-    if role not in INVERSE_OUTPUTS:
-        raise bad("role", repr(role), "one of " + ", ".join(INVERSE_OUTPUTS))
+    t, hold = split_holdout(tables, role, seed=seed, holdout_fraction=holdout_fraction,
+                            holdout_source=holdout_source)
     out, transform = INVERSE_OUTPUTS[role]
-    t = _concat(tables)
-    y = np.asarray(t[out], dtype=float)
-    ok = np.isfinite(y) & (y > 0.0 if transform == "log" else np.ones(len(y), bool))
-    t = {k: np.asarray(v)[ok] for k, v in t.items()}
     src = np.asarray(t["source"]).astype(str)
-    cal = np.nonzero(src == holdout_source)[0]
-    if len(cal) < 20:
-        raise bad("runs", f"{len(cal)} {holdout_source} rows", "at least 20 are needed")
-    groups = (np.asarray(t["cmv"])[cal] == "blocked").astype(int)
-    _, hold_local = split_indices(len(cal), holdout_fraction, seed + 505, groups)
-    hold = np.zeros(len(src), bool)
-    hold[cal[hold_local]] = True
     fit_t = {k: np.asarray(v)[~hold] for k, v in t.items() if k != "source"}
     hold_t = {k: np.asarray(v)[hold] for k, v in t.items() if k != "source"}
     # the search judges each structure on calibration rows only (20 % of those left after

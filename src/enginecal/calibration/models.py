@@ -1,9 +1,10 @@
 """Files of the calibration's models: the bundled inverse networks of the default engine and
 COV-estimator files.
 
-The bundled inverse networks (``enginecal/calibration/data/{fuel,map,burn}_inverse.json``) and
-COV estimator (``cov_model.json``) come from the default engine's calibration campaign; until
-that campaign has been run they are absent and the commands ask for model files.
+The bundled inverse networks (``enginecal/calibration/data/{fuel,map,burn}_inverse.json``) come
+from the default engine's calibration campaign (``calibration_runs.parquet``,
+scripts/build_calibration_data.py); the COV estimator (``cov_model.json``) from its stability
+collection. A file not bundled yet makes the commands ask for it, in one line.
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ def bundled_model_path(role: str) -> Path:
         raise bad("role", repr(role), "one of " + ", ".join(BUNDLED_FILES))
     p = Path(str(resources.files("enginecal.calibration").joinpath("data", BUNDLED_FILES[role])))
     if not p.is_file():
+        if role == "cov":
+            raise bad("--cov-model", "not given", "no bundled COV model yet (the default "
+                      "engine's stability collection is not bundled): pass --cov-model (from "
+                      "'enginecal stability fit'), or --synthetic to try the command")
         raise bad(_OPTION[role], "not given", "no bundled calibration model yet (the default "
                   "engine's calibration campaign has not been run): pass --fuel-model, "
                   "--map-model, --burn-model and --cov-model, or --synthetic to try the command")
