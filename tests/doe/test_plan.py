@@ -217,3 +217,18 @@ def test_plan_table_round_trip_keeps_kind_and_refuses_bad_files(tmp_path):
         read_plan_table(tmp_path / "junk.parquet")
     with pytest.raises(ValueError, match=r"^plan: .*file not found"):
         read_plan_table(tmp_path / "none.parquet")
+
+
+def test_plan_and_scenario_files_with_a_utf8_bom_load_as_without(tmp_path):
+    from importlib import resources
+
+    from enginecal.control.scenario import load_scenario
+
+    text = (resources.files("enginecal.doe") / "plans" / "calibration.toml").read_text("utf-8")
+    (tmp_path / "p.toml").write_text(text, encoding="utf-8")
+    (tmp_path / "pb.toml").write_bytes(b"\xef\xbb\xbf" + text.encode("utf-8"))
+    assert load_plan(str(tmp_path / "pb.toml")).sample(5, seed=1).plan_hash == \
+        load_plan(str(tmp_path / "p.toml")).sample(5, seed=1).plan_hash
+    sc = (resources.files("enginecal.control") / "scenarios" / "cam_step_2000.toml")
+    (tmp_path / "sb.toml").write_bytes(b"\xef\xbb\xbf" + sc.read_bytes())
+    assert load_scenario(str(tmp_path / "sb.toml")).name == "cam_step_2000"

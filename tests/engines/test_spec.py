@@ -524,3 +524,14 @@ def test_load_engine_validation_errors_carry_the_path(tmp_path) -> None:
         load_engine(path)
     assert info.value.lines == ["geometry.bore_mm: -87.5: must be > 0 [mm]"]
     assert info.value.path == path
+
+
+def test_an_engine_file_saved_with_a_utf8_bom_loads_as_without(tmp_path):
+    """Windows editors save UTF-8 with a byte-order mark, which TOML parsers refuse; the
+    loader drops it, so the spec (and its hash) are those of the file without it."""
+    text = default_engine_text()
+    (tmp_path / "plain.toml").write_text(text, encoding="utf-8")
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + text.encode("utf-8"))
+    plain = load_engine(tmp_path / "plain.toml")
+    bom = load_engine(tmp_path / "bom.toml")
+    assert bom.spec_hash() == plain.spec_hash() == load_engine().spec_hash()

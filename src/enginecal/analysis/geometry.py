@@ -150,7 +150,7 @@ def read_geometry_file(path: str | Path, field: str = "geometry") -> GeometryInp
     p = check_input_file(path, field)
     shown = one_line(repr(str(p)), 200)
     try:
-        data = tomllib.loads(p.read_bytes().decode("utf-8"))
+        data = tomllib.loads(p.read_bytes().decode("utf-8-sig"))
     except UnicodeDecodeError:
         raise bad(field, shown, "not UTF-8 text (a TOML file is needed)") from None
     except tomllib.TOMLDecodeError as exc:

@@ -86,7 +86,7 @@ def load_labels(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
 
         p = check_input_file(path, "--labels")
         try:
-            user = tomllib.loads(p.read_text(encoding="utf-8"))
+            user = tomllib.loads(p.read_text(encoding="utf-8-sig"))
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise bad("--labels", repr(str(p)), f"not valid TOML ({str(exc).splitlines()[0]})"
                       ) from None

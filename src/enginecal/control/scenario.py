@@ -227,7 +227,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if p.suffix == ".toml" or p.exists():
         from enginecal.io import check_input_file
 
-        text = check_input_file(p, "scenario").read_text(encoding="utf-8")
+        text = check_input_file(p, "scenario").read_text(encoding="utf-8-sig")
     else:
         names = bundled_scenarios()
         if source not in names:

@@ -691,7 +691,7 @@ def load_plan(name_or_path: str | Path) -> PlanSpec:
             if path.stat().st_size > _MAX_PLAN_BYTES:
                 raise PlanError(f"plan: {shown}: larger than {_MAX_PLAN_BYTES} bytes: not a "
                                 "plan file")
-            text = path.read_bytes().decode("utf-8")
+            text = path.read_bytes().decode("utf-8-sig")
         except UnicodeDecodeError:
             raise PlanError(f"plan: {shown}: not a text (UTF-8) TOML file") from None
         except OSError as exc:

@@ -99,7 +99,7 @@ def _read_text(p: Path) -> str:
                 ],
                 path=p,
             )
-        return p.read_bytes().decode("utf-8")
+        return p.read_bytes().decode("utf-8-sig")  # a BOM (Windows editors) is dropped
     except EngineSpecError:
         raise
     except FileNotFoundError:
