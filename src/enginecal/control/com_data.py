@@ -138,7 +138,7 @@ def sensor_campaign_runs(rpm_range: tuple[float, float], paths=None) -> dict:
     nox_ei_g_per_kg. Only finished, converged runs are kept."""
     from importlib import resources
 
-    from enginecal.io import read_table
+    from enginecal.doe.results import read_runs
 
     if paths is None:
         base = resources.files("enginecal.sensors") / "data"
@@ -147,19 +147,11 @@ def sensor_campaign_runs(rpm_range: tuple[float, float], paths=None) -> dict:
         cal = resources.files("enginecal.calibration") / "data" / "calibration_runs.parquet"
         if cal.is_file():  # the calibration campaign: fixed spark 0-50, every load
             paths.append(str(cal))
-    keep = ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "cmv",
-            "air_flow_kg_per_h", "torque_nm", "residual_fraction", "bsfc_g_per_kwh",
-            "nox_ei_g_per_kg")
-    parts = []
-    for path in paths:
-        t = read_table(path)
-        cols = {k: np.asarray(v) for k, v in t.items()}
-        cols["spark_btdc"] = np.asarray(cols["out_spark_btdc"], dtype=float)
-        cols["cmv"] = (np.asarray(cols["cmv"]).astype(str) == "blocked").astype(float)
-        ok = (np.asarray(cols["status"]).astype(str) == "finished")
-        if "converged" in cols:
-            ok &= np.asarray(cols["converged"], dtype=float) > 0.5
-        rpm = np.asarray(cols["rpm"], dtype=float)
-        ok &= (rpm >= rpm_range[0]) & (rpm <= rpm_range[1])
-        parts.append({k: np.asarray(cols[k], dtype=float)[ok] for k in keep})
-    return {k: np.concatenate([p[k] for p in parts]) for k in keep}
+    keep = ("rpm", "map_kpa", "icl_atdc", "ecl_btdc", "spark_btdc", "air_flow_kg_per_h",
+            "torque_nm", "residual_fraction", "bsfc_g_per_kwh", "nox_ei_g_per_kg")
+    runs, _ = read_runs(paths, require=(*keep, "cmv"))  # finished, converged; applied spark
+    rpm = np.asarray(runs["rpm"], dtype=float)
+    ok = (rpm >= rpm_range[0]) & (rpm <= rpm_range[1])
+    out = {k: np.asarray(runs[k], dtype=float)[ok] for k in keep}
+    out["cmv"] = (np.asarray(runs["cmv"]).astype(str) == "blocked").astype(float)[ok]
+    return out

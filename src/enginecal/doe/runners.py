@@ -236,14 +236,9 @@ def row_full_load_target(engine, row: Mapping[str, Any], warm: Any = None,
     spark and cams for its load fraction. ``run`` replaces
     :func:`enginecal.sim.engine.run_operating_point` (tests).
     """
-    solve = None
+    from_wot = run is None  # the engine's own solver from the WOT run (tests pass ``run``)
     if run is None:
         from enginecal.sim.engine import run_operating_point as run
-        from enginecal.sim.engine import solve_bmep_from_wot
-
-        def solve(op, wot):
-            return solve_bmep_from_wot(engine, op, wot, WOT_DIA_CM, rel_tol=ROW_BMEP_TOL,
-                                       bmep_max_kpa=cap)
     base = {k: v for k, v in row.items() if k not in ("bmep_kpa", "throttle_dia_cm")}
     wot_op = operating_point_from_row({**base, "throttle_dia_cm": WOT_DIA_CM})
     wot_op.check_against(engine.spec)
@@ -266,8 +261,11 @@ def row_full_load_target(engine, row: Mapping[str, Any], warm: Any = None,
         wot.outputs["throttle_dia_cm"] = WOT_DIA_CM
         return wot, extra
     op = wot_op.model_copy(update={"throttle_dia_cm": None, "bmep_kpa": target})
-    if solve is not None:
-        return solve(op, wot), extra
+    if from_wot:
+        from enginecal.sim.engine import solve_bmep_from_wot
+
+        return solve_bmep_from_wot(engine, op, wot, WOT_DIA_CM, rel_tol=ROW_BMEP_TOL,
+                                   bmep_max_kpa=cap), extra
     return run(engine, op, wot.warm_start), extra
 
 

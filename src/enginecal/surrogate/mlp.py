@@ -242,12 +242,16 @@ class MLPSurrogate(Estimator):
         return self._predict_matrix(self._matrix(X))
 
     def _predict_matrix(self, Xm: np.ndarray) -> np.ndarray:
-        xn = self._normalise_x(Xm)
-        yn = net.forward(self.weights_, xn, *self._hidden())
-        z = (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
+        z = self._network_output(self._normalise_x(Xm))
         if self.output_transform != "log":
             return z
         return np.exp(np.clip(z, *self._log_bounds()))
+
+    def _network_output(self, xn: np.ndarray) -> np.ndarray:
+        """The network's output in physical units of the learned quantity (ln y for a log
+        output), from normalised inputs."""
+        yn = net.forward(self.weights_, xn, *self._hidden())
+        return (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
 
     LOG_MARGIN = 0.1
     """A log-output network's ln(y) is held within its training range widened by this share
@@ -259,9 +263,6 @@ class MLPSurrogate(Estimator):
         m = self.LOG_MARGIN * (self.y_hi_ - self.y_lo_)
         return self.y_lo_ - m, self.y_hi_ + m
 
-    def _log_held(self, z: np.ndarray) -> np.ndarray:
-        lo, hi = self._log_bounds()
-        return (z < lo) | (z > hi)
 
     def predict_gradient(self, X) -> np.ndarray:
         """d(output)/d(input) in physical units per input unit, shape (N, i), analytic
@@ -296,9 +297,9 @@ class MLPSurrogate(Estimator):
         g = net.input_gradient(self.weights_, xn, *self._hidden())
         g = g * (2.0 / self._x_span()) * ((self.y_hi_ - self.y_lo_) / 2.0)
         if self.output_transform == "log":  # d exp(z)/dx = exp(z)·dz/dx, 0 where z is held
-            yn = net.forward(self.weights_, xn, *self._hidden())
-            z = (yn + 1.0) * ((self.y_hi_ - self.y_lo_) / 2.0) + self.y_lo_
-            g = g * (self._predict_matrix(Xm) * ~self._log_held(z))[:, None]
+            lo, hi = self._log_bounds()
+            z = self._network_output(xn)
+            g = g * (np.exp(np.clip(z, lo, hi)) * ((z >= lo) & (z <= hi)))[:, None]
         return g
 
     def value_and_gradient(self, x) -> tuple[float, np.ndarray]:
