@@ -73,3 +73,33 @@ def test_engine_search_finds_the_best_point_and_the_reference_gap():
     assert (best["icl_atdc"], best["ecl_btdc"], best["spark_btdc"]) == (111.0, 111.0, 28.0)
     assert abs(rep["reference_gap_pct"]) < 0.1
     assert rep["reference_distance_deg"]["icl_atdc"] == pytest.approx(0.4)
+
+
+def test_verify_with_engine_search_compares_the_set_point_with_the_engines_best(monkeypatch):
+    import types
+
+    import enginecal.sim.engine as sim_engine
+    from enginecal.calibration.verify import ENGINE_SEARCH_GRID
+
+    runs = []
+
+    def fake_run(eng, op, warm=None):  # a bowl with its minimum at ICL 110, ECL 103, spark 30
+        runs.append(op)
+        bsfc = 300.0 * (1 + 1e-4 * ((op.icl_atdc - 110) ** 2 + (op.ecl_btdc - 103) ** 2
+                                    + (op.spark_btdc - 30) ** 2))
+        return types.SimpleNamespace(outputs={"bsfc_g_per_kwh": bsfc, "bmep_kpa": op.bmep_kpa,
+                                              "map_kpa": 50.0}, warm_start=None)
+
+    monkeypatch.setattr(sim_engine, "run_operating_point", fake_run)
+    t = _table([_row(r, 200.0) for r in (1000.0, 2000.0, 3000.0)])
+    t["spark_btdc"] = np.array([30.0, 30.0, 45.0])
+    rep = verify_maps(t, spec=object(), engine=object(), cells=3, engine_search_cells=2)
+    assert rep["failed"] == 0 and len(rep["engine_search"]) == 2
+    n_grid = len(ENGINE_SEARCH_GRID["icl_atdc"]) * len(ENGINE_SEARCH_GRID["ecl_btdc"]) * 3
+    assert len(runs) == 3 + 2 * (n_grid + 1)
+    first, last = rep["engine_search"]
+    assert (first["best"]["icl_atdc"], first["best"]["ecl_btdc"],
+            first["best"]["spark_btdc"]) == (110.0, 103.0, 30.0)
+    # the maps' point (ICL 115, ECL 111, spark 30) is worse than the engine's best
+    assert first["reference_gap_pct"] == pytest.approx(100 * 1e-4 * (25 + 64), rel=1e-3)
+    assert last["rpm"] == 3000.0 and max(r.spark_btdc for r in runs) == 50.0  # 45 + 8 clipped

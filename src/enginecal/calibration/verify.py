@@ -37,13 +37,28 @@ def select_cells(table: dict[str, np.ndarray], objective: str, n: int) -> np.nda
     return order[pick]
 
 
+ENGINE_SEARCH_GRID: dict[str, tuple[float, ...]] = {
+    "icl_atdc": (100.0, 110.0, 120.0, 130.0),
+    "ecl_btdc": (91.0, 103.0, 114.0, 126.0),
+    "spark_offset_deg": (-8.0, 0.0, 8.0),
+}
+"""The coarse grid of :func:`verify_maps`' engine search: ICL and ECL over the bounds of (5-3)
+in about 10° steps, spark at the surrogate's optimum and 8° either side (48 engine runs per
+cell)."""
+
+
 def verify_maps(maps: Any, spec: Any = None, *, cells: int = 20, objective: str | None = None,
-                engine: Any = None,
+                engine: Any = None, engine_search_cells: int = 0,
                 progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run the engine at ``cells`` set points of ``maps`` (path or table) and compare.
 
     Returns ``{"objective", "cells": [per-cell dicts], "bsfc_error_pct_mean_abs",
-    "bsfc_error_pct_max_abs", "bmep_error_kpa_max_abs", "failed"}``.
+    "bsfc_error_pct_max_abs", "bmep_error_kpa_max_abs", "failed"}``. With
+    ``engine_search_cells`` = k > 0, at k of the verified cells (spread over them) the engine
+    is also optimised directly (:func:`engine_search` over :data:`ENGINE_SEARCH_GRID`, the
+    spark offsets taken from the cell's calibrated spark and clipped to 0–50° BTDC) and the
+    calibrated set point is compared with the engine's best: ``"engine_search"``, a list of
+    ``{rpm, bmep_kpa, cmv, best, reference_gap_pct, reference_distance_deg, ...}``.
     """
     from enginecal.calibration.export import _pick_objective
     from enginecal.calibration.maps import read_maps
@@ -94,12 +109,29 @@ def verify_maps(maps: Any, spec: Any = None, *, cells: int = 20, objective: str 
     good = [r for r in rows if r.get("ok")]
     err = np.array([abs(r["bsfc_error_pct"]) for r in good])
     berr = np.array([abs(r["bmep_error_kpa"]) for r in good])
-    return {"objective": obj, "cells": rows, "n_cells": len(rows), "failed": len(rows) -
-            len(good),
-            "bsfc_error_pct_mean_abs": float(err.mean()) if err.size else None,
-            "bsfc_error_pct_max_abs": float(err.max()) if err.size else None,
-            "bmep_error_kpa_max_abs": float(berr.max()) if berr.size else None,
-            "seconds": time.perf_counter() - t0}
+    rep = {"objective": obj, "cells": rows, "n_cells": len(rows),
+           "failed": len(rows) - len(good),
+           "bsfc_error_pct_mean_abs": float(err.mean()) if err.size else None,
+           "bsfc_error_pct_max_abs": float(err.max()) if err.size else None,
+           "bmep_error_kpa_max_abs": float(berr.max()) if berr.size else None,
+           "seconds": time.perf_counter() - t0}
+    if engine_search_cells > 0 and good:
+        pick = np.unique(np.round(np.linspace(0, len(good) - 1,
+                                              min(engine_search_cells, len(good))))
+                         ).astype(int)
+        run = _engine_runner(spec, eng)
+        searches = []
+        for i in pick:
+            c = good[int(i)]
+            spark = np.clip(c["spark_btdc"] + np.asarray(ENGINE_SEARCH_GRID["spark_offset_deg"]),
+                            0.0, 50.0)
+            s = engine_search(c["rpm"], c["bmep_kpa"], c["cmv"], ENGINE_SEARCH_GRID["icl_atdc"],
+                              ENGINE_SEARCH_GRID["ecl_btdc"], np.unique(spark), run=run,
+                              reference=(c["icl_atdc"], c["ecl_btdc"], c["spark_btdc"]))
+            s.pop("points", None)
+            searches.append(s)
+        rep["engine_search"] = searches
+    return rep
 
 
 def _engine_runner(spec: Any, engine: Any = None) -> Callable[[dict[str, Any]], dict]:

@@ -243,6 +243,11 @@ def verify_cmd(
     maps: Annotated[Path, typer.Argument(metavar="MAPS", help="maps.parquet from "
                                                               "'enginecal calibrate'.")],
     cells: Annotated[int, typer.Option("--cells", help="Number of cells to run.")] = 20,
+    engine_search: Annotated[int, typer.Option(
+        "--engine-search", metavar="N",
+        help="Also optimise directly on the engine at N of the cells (a coarse grid of 48 "
+             "runs each) and report how far the maps' set point is from the engine's best.")
+    ] = 0,
     engine: EngineOpt = None,
     objective: Annotated[str | None, typer.Option(
         "--objective", help="fuel | fuel+stability (default: fuel+stability when present).")
@@ -258,8 +263,11 @@ def verify_cmd(
 
     if cells < 1 or cells > 10000:
         raise bad("--cells", str(cells), "1..10000")
+    if engine_search < 0 or engine_search > cells:
+        raise bad("--engine-search", str(engine_search), f"0..--cells ({cells})")
     spec = _spec(engine)
-    rep = verify_maps(maps, spec, cells=cells, objective=objective)
+    rep = verify_maps(maps, spec, cells=cells, objective=objective,
+                      engine_search_cells=engine_search)
     if json_out:
         emit_json(rep)
         return
@@ -268,4 +276,11 @@ def verify_cmd(
                        "bsfc_engine_g_per_kwh", "bsfc_error_pct", "bmep_achieved_kpa"])
     kv_table("summary", [("cells", rep["n_cells"]), ("failed", rep["failed"]),
                          ("mean |bsfc error| [%]", rep["bsfc_error_pct_mean_abs"]),
-                         ("max |bsfc error| [%]", rep["bsfc_error_pct_max_abs"])])
+                         ("max |bsfc error| [%]", rep["bsfc_error_pct_max_abs"]),
+                         ("max |BMEP error| [kPa]", rep["bmep_error_kpa_max_abs"])])
+    for s in rep.get("engine_search", []):
+        best = s["best"]
+        typer.echo(f"engine search at {s['rpm']:.0f} rpm, {s['bmep_kpa']:.0f} kPa ({s['cmv']}): "
+                   f"engine best ICL {best['icl_atdc']:.0f}, ECL {best['ecl_btdc']:.0f}, spark "
+                   f"{best['spark_btdc']:.0f} at {best['bsfc_g_per_kwh']:.1f} g/kWh; the maps' "
+                   f"set point is {s.get('reference_gap_pct', float('nan')):+.2f} % from it")
