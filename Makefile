@@ -3,7 +3,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench tables sensor-data calibration-data com-data clean
+.PHONY: demo test test-slow lint bench tables sensor-data calibration-data stability-data \
+	default-maps com-data clean
 
 # Modules whose docstring examples run as doctests in CI (the public API and physics/).
 DOCTEST_MODULES := src/enginecal/__init__.py src/enginecal/errors.py src/enginecal/io.py \
@@ -57,6 +58,16 @@ sensor-data: $(STAMP)
 # src/enginecal/calibration/data/ (about 1-2 h on 2 cores; resumes if interrupted).
 calibration-data: $(STAMP)
 	$(PY) scripts/build_calibration_data.py
+
+# Regenerates the default engine's stability collection (src/enginecal/sensors/data/) and its
+# bundled COV model (src/enginecal/calibration/data/cov_model.json); ~45 min on 2 cores, resumable.
+stability-data: $(STAMP)
+	$(PY) scripts/build_stability_data.py
+
+# Calibrates the default engine (maps_default.parquet, docs/figures/calibration_*.png,
+# docs/calibration_results.json) and checks the maps on the engine; ~15-25 min on 2 cores.
+default-maps: $(STAMP)
+	$(PY) scripts/build_default_maps.py
 
 # Regenerates the bundled control-oriented model of the default engine (src/enginecal/control/data/).
 com-data: $(STAMP)

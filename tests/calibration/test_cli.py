@@ -77,14 +77,15 @@ def test_calibrate_with_model_files(mlp_nets, tmp_path):
     (["calibrate", "--synthetic", "--rpm", "1000:500:100"], r"^--rpm: '1000:500:100'"),
     (["calibrate", "--synthetic", "--objective", "speed"], r"^--objective: 'speed'"),
     (["calibrate", "--synthetic", "--w-ratio", "lots"], r"^--w-ratio: 'lots'"),
-    # the inverse networks are bundled; the COV model is not yet: named in one line
-    (["calibrate", "--rpm", "1000", "--bmep-kpa", "100"], r"^--cov-model: not given: no "
-                                                          r"bundled COV model yet"),
+    (["calibrate", "--rpm", "1000", "--bmep-kpa", "100", "--cov-model", "missing.json"],
+     r"^--cov-model: .*missing\.json"),
     (["calibrate", "--rpm", "1000", "--bmep-kpa", "100", "--fuel-model", "missing.json"],
      r"^--fuel-model: .*missing\.json"),
     (["maps", "export", "missing.parquet", "--format", "dcm", "--out", "x.dcm"],
      r"^maps: 'missing.parquet': file not found"),
     (["maps", "verify", "missing.parquet", "--cells", "0"], r"^--cells: 0: 1\.\.10000"),
+    (["maps", "verify", "missing.parquet", "--cells", "2", "--engine-search", "5"],
+     r"^--engine-search: 5: 0\.\.--cells \(2\)"),
     (["maps", "verify", "missing.parquet"], r"^maps: 'missing.parquet': file not found"),
 ])
 def test_bad_input_is_one_line(args, msg, tmp_path):
