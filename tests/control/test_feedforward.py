@@ -92,3 +92,22 @@ def test_feed_forward_saturates_out_of_reach_and_rejects_bad_input():
         MapSchedule(t)
     with pytest.raises(EnginecalError, match=r"^--objective: "):
         MapSchedule(_maps(), "fuel")
+
+
+def test_mismatched_com_scales_torque_exactly_and_slows_the_manifold():
+    from enginecal.control.com_plant import mismatched_com
+
+    com = load_com()
+    bad_com = mismatched_com(com, volume_factor=1.1, torque_factor=0.95)
+    u = [16.0, 115.0, 111.0, 30.0, 0.0, 0.0, 2000.0]
+    x = com.steady_state(2000.0, 16.0, 115.0, 111.0, 30.0)
+    assert bad_com.steady_state(2000.0, 16.0, 115.0, 111.0, 30.0)[0] == pytest.approx(x[0])
+    t_ok = com.step(x, u)[1][OUTPUTS.index("torque_nm")]
+    t_bad = bad_com.step(x, u)[1][OUTPUTS.index("torque_nm")]
+    assert t_bad == pytest.approx(0.95 * t_ok, rel=1e-12)
+    step = [24.0, *u[1:]]
+    pm_ok = com.simulate(x, step, 2)[0][1, 0]
+    pm_bad = bad_com.simulate(x, step, 2)[0][1, 0]
+    assert x[0] < pm_bad < pm_ok  # the larger manifold fills more slowly
+    with pytest.raises(EnginecalError, match=r"^volume_factor: "):
+        mismatched_com(com, volume_factor=3.0)

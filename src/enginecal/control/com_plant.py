@@ -17,7 +17,7 @@ from enginecal.control.com import N_U, N_X, N_Y, OUTPUTS, P_INERTIA, _step_many
 from enginecal.errors import bad
 from enginecal.sim.transient import Commands, Dynamometer, TorqueLoad, VehicleLoad
 
-__all__ = ["ComPlant", "com_feedforward"]
+__all__ = ["ComPlant", "com_feedforward", "mismatched_com"]
 
 
 class ComPlant:
@@ -194,3 +194,31 @@ def com_feedforward(com, tol_deg: float = 1e-3):
                                              xtol=tol_deg))}
 
     return controller
+
+
+def mismatched_com(com, volume_factor: float = 1.1, torque_factor: float = 0.95):
+    """A copy of the COM with model mismatch, for testing a controller designed on ``com``:
+    the manifold volume times ``volume_factor`` (k_m = R T_m/V_m divided by it: the filling
+    dynamics slower for > 1) and the torque network's output times ``torque_factor`` (its
+    output scaling, so the steady torque at every state is exactly that share). Both factors
+    within 0.5..2.
+
+    Checked in tests/control/test_feedforward.py (steady torque scaled exactly, manifold time
+    constant longer for the larger volume).
+    """
+    from enginecal.control.com import ControlOrientedModel
+
+    for name, v in (("volume_factor", volume_factor), ("torque_factor", torque_factor)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and 0.5 <= v <= 2.0):
+            raise bad(name, v, "a factor within 0.5..2")
+    scalars = dict(com.scalars)
+    scalars["k_m_pa_per_kg"] = com.scalars["k_m_pa_per_kg"] / volume_factor
+    scalars["manifold_volume_m3"] = com.scalars["manifold_volume_m3"] * volume_factor
+    nets = {k: v.copy() for k, v in com.networks.items()}
+    tq = nets["torque"]
+    n_in = int(tq[0])
+    tq[3 + 2 * n_in] *= torque_factor  # y_lo
+    tq[4 + 2 * n_in] *= torque_factor  # y_half_span
+    info = {**com.info, "mismatch": {"volume_factor": volume_factor,
+                                     "torque_factor": torque_factor}}
+    return ControlOrientedModel(scalars, nets, info)
