@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_surrogate.py
 	$(PY) benchmarks/bench_calibration.py
 	$(PY) benchmarks/bench_transient.py
+	$(PY) benchmarks/bench_nmpc.py
 
 # Regenerates src/enginecal/physics/data/ from Cantera's NASA data (offline; needs cantera).
 tables: $(STAMP)

@@ -43,6 +43,27 @@ def test_numbers_are_the_tables(table):
     # with a 0 % allowance any positive cost is reported as not holding
     strict = chapter5_findings(table, REF, stability_cost_max_pct=0.0)["stability_cost"]
     assert strict["holds"] is (cost["cost_max_pct"] <= 0.0)
+    assert cost["cost_max_all_cells_pct"] >= cost["cost_max_pct"]
+
+
+def test_cells_whose_fuel_optimum_misfires_are_reported_apart(table):
+    t = {k: np.array(v, copy=True) for k, v in table.items()}
+    fuel = (t["objective"] == "fuel") & t["in_domain"]
+    stab = (t["objective"] == "fuel+stability") & t["in_domain"]
+    # make one cell's fuel-only optimum 20 % cheaper at COV 25 %: the stability cost there is
+    # 25 % and counted only in the all-cells figure
+    i = int(np.flatnonzero(fuel)[0])
+    same = (t["rpm"] == t["rpm"][i]) & (t["bmep_kpa"] == t["bmep_kpa"][i])
+    j = int(np.flatnonzero(stab & same)[0])
+    t["bsfc_g_per_kwh"][i] = t["bsfc_g_per_kwh"][j] / 1.25
+    t["cov_imep_pct"][i] = 25.0
+    base = chapter5_findings(table, REF)["stability_cost"]
+    f = chapter5_findings(t, REF)["stability_cost"]
+    assert f["cells_fuel_optimum_beyond_misfire_limit"] == base[
+        "cells_fuel_optimum_beyond_misfire_limit"] + 1
+    assert f["cost_max_all_cells_pct"] == pytest.approx(25.0)
+    assert f["holds_all_cells"] is False
+    assert f["cost_max_pct"] <= base["cost_max_all_cells_pct"] + 1e-9
 
 
 def test_a_single_objective_leaves_the_comparisons_undecided(table):

@@ -13,7 +13,13 @@ the numbers it rests on and whether it holds on this engine:
 3. **The blocked region grows under the stability objective** (Figs. 5-14, 5-15): blocked
    cells with set points, fuel + stability against fuel only; holds when more.
 4. **Stability costs at most about 4 % bsfc** (Fig. 5-16 b): the largest per-cell bsfc
-   increase of fuel + stability over fuel only; holds when ≤ 4 %.
+   increase of fuel + stability over fuel only, over the cells whose fuel-only optimum still
+   runs — COV of IMEP ≤ ``misfire_cov_pct`` (10 %, the drivability limit of docs/physics.md
+   §10); holds when ≤ 4 %. The largest cost over all cells is reported beside it
+   (``cost_max_all_cells_pct``, ``holds_all_cells``) with the count of cells left out: a
+   fuel-only optimum beyond the misfire limit is not a calibration the stable one could be
+   compared with (on the default engine the fuel-only optimum at 1000 rpm / 150 kPa, at the
+   largest valve overlap with COV 20 % predicted, misfires on the engine itself).
 
 Overlap from the cams as everywhere here: overlap = overlap₀ − (ICL − ICL₀) − (ECL − ECL₀)
 [deg CA] about the engine's default cams (:attr:`CalibrationModels.cam_reference`).
@@ -40,7 +46,8 @@ def _mean(a: np.ndarray) -> float | None:
 
 def chapter5_findings(table: Mapping[str, Any], cam_reference: Mapping[str, float],
                       part_rpm_max: float = 3000.0, part_bmep_max_kpa: float = 400.0,
-                      stability_cost_max_pct: float = 4.0) -> dict[str, dict[str, Any]]:
+                      stability_cost_max_pct: float = 4.0, misfire_cov_pct: float = 10.0
+                      ) -> dict[str, dict[str, Any]]:
     """The four findings (module docstring): ``{name: {"holds": bool | None, ...numbers,
     "statement": str}}``; ``holds`` is None where the table lacks what the finding needs
     (e.g. only one objective, no fixed-cam reference)."""
@@ -84,23 +91,35 @@ def chapter5_findings(table: Mapping[str, Any], cam_reference: Mapping[str, floa
         "blocked_cells_fuel": nb_f, "blocked_cells_fuel_stability": nb_s,
         "statement": f"blocked-CMV cells: {nb_f} fuel only, {nb_s} fuel + stability"}
 
-    cost = None
+    cost, runs = None, None
     if have_both:
-        ref = {(r, b): v for r, b, v in zip(rpm[fuel], bmep[fuel],
-                                           t["bsfc_g_per_kwh"].astype(float)[fuel],
-                                           strict=True)}
-        c = np.array([100.0 * (v / ref[(r, b)] - 1.0) for r, b, v in zip(
-            rpm[stab], bmep[stab], t["bsfc_g_per_kwh"].astype(float)[stab], strict=True)
-            if (r, b) in ref])
-        cost = c if c.size else None
-    c_max = None if cost is None else float(cost.max())
-    c_mean = None if cost is None else float(cost.mean())
+        bsfc = t["bsfc_g_per_kwh"].astype(float)
+        cov = t.get("cov_imep_pct", np.full(len(rpm), np.nan)).astype(float)
+        ref = {(r, b): (v, c) for r, b, v, c in zip(rpm[fuel], bmep[fuel], bsfc[fuel],
+                                                     cov[fuel], strict=True)}
+        pairs = [(100.0 * (v / ref[(r, b)][0] - 1.0), ref[(r, b)][1])
+                 for r, b, v in zip(rpm[stab], bmep[stab], bsfc[stab], strict=True)
+                 if (r, b) in ref]
+        if pairs:
+            cost = np.array([p[0] for p in pairs])
+            runs = ~(np.array([p[1] for p in pairs]) > misfire_cov_pct)  # NaN COV: kept
+    c_all = None if cost is None else float(cost.max())
+    sel = None if cost is None or not runs.any() else cost[runs]
+    c_max = None if sel is None else float(sel.max())
+    c_mean = None if sel is None else float(sel.mean())
+    n_out = 0 if cost is None else int((~runs).sum())
     out["stability_cost"] = {
         "holds": None if c_max is None else bool(c_max <= stability_cost_max_pct),
         "cost_max_pct": c_max, "cost_mean_pct": c_mean,
-        "statement": (f"bsfc cost of the stability objective: {_fmt(c_max)} % at most, "
-                      f"{_fmt(c_mean)} % mean (dissertation: at most about "
-                      f"{stability_cost_max_pct:g} %)")}
+        "cost_max_all_cells_pct": c_all,
+        "holds_all_cells": None if c_all is None else bool(c_all <= stability_cost_max_pct),
+        "cells_fuel_optimum_beyond_misfire_limit": n_out,
+        "misfire_cov_pct": misfire_cov_pct,
+        "statement": (f"bsfc cost of the stability objective where the fuel-only optimum runs "
+                      f"(COV ≤ {misfire_cov_pct:g} %): {_fmt(c_max)} % at most, "
+                      f"{_fmt(c_mean)} % mean; over all cells {_fmt(c_all)} % at most, "
+                      f"{n_out} cells' fuel-only optimum beyond the misfire limit "
+                      f"(dissertation: at most about {stability_cost_max_pct:g} %)")}
     return out
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 from enginecal.errors import bad
 
-__all__ = ["BUNDLED_FILES", "bundled_model_path", "load_cov_model"]
+__all__ = ["BUNDLED_FILES", "bundled_maps_path", "bundled_model_path", "load_cov_model"]
 
 BUNDLED_FILES: dict[str, str] = {"fuel": "fuel_inverse.json", "map": "map_inverse.json",
                                  "burn": "burn_inverse.json", "cov": "cov_model.json"}
@@ -38,6 +38,18 @@ def bundled_model_path(role: str) -> Path:
         raise bad(_OPTION[role], "not given", "no bundled calibration model yet (the default "
                   "engine's calibration campaign has not been run): pass --fuel-model, "
                   "--map-model, --burn-model and --cov-model, or --synthetic to try the command")
+    return p
+
+
+def bundled_maps_path() -> Path:
+    """The default engine's calibrated maps (``maps_default.parquet``: ``enginecal calibrate``
+    on the bundled engine and networks, scripts/build_default_maps.py), the feed-forward
+    controller's default maps."""
+    p = Path(str(resources.files("enginecal.calibration").joinpath("data",
+                                                                   "maps_default.parquet")))
+    if not p.is_file():
+        raise bad("--maps", "not given", "no bundled maps of the default engine: pass the "
+                  "maps.parquet of 'enginecal calibrate'")
     return p
 
 

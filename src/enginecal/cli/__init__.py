@@ -53,6 +53,7 @@ from enginecal.cli import (
     analyze,
     calibrate,
     combustion,
+    control,
     demo,
     doe,
     engine,
@@ -115,7 +116,7 @@ def _root(
 
 
 for _stage in (engine, simulate, analyze, combustion, doe, surrogate, sensor, stability,
-               calibrate, transient, demo):
+               calibrate, transient, control, demo):
     app.add_typer(_stage.app)
 
 

@@ -1,0 +1,275 @@
+"""The NMPC problem, our compiled solver and its CasADi + IPOPT reference (issue 14)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from enginecal.control.com import load_com
+from enginecal.control.nmpc import (
+    NmpcConfig,
+    NmpcProblem,
+    NmpcSolver,
+    NmpcWeights,
+    qp_dual_active_set,
+)
+from enginecal.errors import EnginecalError
+
+casadi = pytest.importorskip("casadi")
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    try:
+        return load_com()
+    except ValueError:
+        pytest.skip("no bundled COM")
+
+
+@pytest.fixture(scope="module")
+def solver(bundled):
+    return NmpcSolver(bundled, NmpcConfig())
+
+
+@pytest.fixture(scope="module")
+def reference(bundled):
+    from enginecal.control.nmpc_reference import IpoptReference
+
+    return IpoptReference(bundled, NmpcConfig())
+
+
+def _problem(com, cfg, rpm=2000.0, demand_ratio=1.3, load=None):
+    x0 = com.steady_state(rpm, 15.0, 115.0, 111.0, 30.0)
+    _x, y = com.step(x0, [15.0, 115.0, 111.0, 30.0, 0.0, 0.0, rpm])
+    return NmpcProblem.build(cfg, x0, [15.0, 115.0, 111.0, 30.0],
+                             torque_demand_nm=y[0] * demand_ratio, residual_ref=y[2] * 0.9,
+                             u_ref=[20.0, 116.0, 110.0, 31.0], dyno_rpm=rpm,
+                             load_torque_nm=0.0 if load is None else 40.0)
+
+
+# ------------------------------------------------------------------ configuration
+@pytest.mark.parametrize("kw, field", [
+    ({"control_horizon": 0}, "nmpc.control_horizon"),
+    ({"control_horizon": 3, "prediction_horizon": 2}, "nmpc"),
+    ({"lower": (10.0, 95.0, 91.0, 0.0), "upper": (5.0, 135.0, 131.0, 50.0)}, "nmpc"),
+    ({"rate_limit_per_s": (0.0, 1.0, 1.0, 1.0)}, "nmpc"),
+    ({"time_budget_s": -1.0}, "nmpc.time_budget_s"),
+    ({"accel": {"input": (0, 0, 0, 0), "move": (0, 0, 0, 0)}}, "nmpc.accel"),
+    ({"unknown": 1}, "nmpc.unknown"),
+])
+def test_config_errors_are_one_line(kw, field):
+    with pytest.raises(EnginecalError) as exc:
+        NmpcConfig(**kw)
+    assert len(exc.value.lines) == 1 and "\n" not in str(exc.value)
+    assert exc.value.field.startswith(field)
+
+
+def test_problem_data_are_checked_and_broadcast(bundled):
+    cfg = NmpcConfig(prediction_horizon=4)
+    x0 = bundled.steady_state(2000.0, 15.0, 115.0, 111.0, 30.0)
+    pr = NmpcProblem.build(cfg, x0, [15, 115, 111, 30], 80.0, 0.1, [15, 115, 111, 30],
+                           demand_change_nm=-5.0)
+    assert pr.u_ref.shape == (4, 4) and pr.dyno_rpm[0] == pytest.approx(2000.0)
+    assert not pr.accelerating and pr.weights(cfg) == cfg.decel
+    with pytest.raises(EnginecalError, match=r"^torque_demand_nm"):
+        NmpcProblem.build(cfg, x0, [15, 115, 111, 30], [80.0, 80.0], 0.1, [15, 115, 111, 30])
+    with pytest.raises(EnginecalError, match=r"^u_prev"):
+        NmpcProblem.build(cfg, x0, [15, 115], 80.0, 0.1, [15, 115, 111, 30])
+    bad_x = x0.copy()
+    bad_x[5] = np.nan
+    with pytest.raises(EnginecalError, match=r"^x0"):
+        NmpcProblem.build(cfg, bad_x, [15, 115, 111, 30], 80.0, 0.1, [15, 115, 111, 30])
+
+
+def test_nmpc_parameters_leave_torque_and_residual_bit_identical(bundled, solver):
+    x0 = bundled.steady_state(2500.0, 20.0, 118.0, 108.0, 28.0)
+    u = [24.0, 120.0, 106.0, 26.0, 0.0, 0.0, 2500.0]
+    xa, ya = bundled.step(x0, u)
+    xb, yb = bundled.step(x0, u, solver.p)
+    assert np.array_equal(xa, xb) and ya[0] == yb[0] and ya[2] == yb[2]
+
+
+# ------------------------------------------------------------------ definitions agree
+def test_cost_is_the_same_in_casadi(solver, reference, bundled):
+    """Our compiled J and the reference's CasADi J at random moves agree to 1e-9."""
+    rng = np.random.default_rng(3)
+    cfg = solver.config
+    for ratio in (0.7, 1.3):
+        pr = _problem(bundled, cfg, demand_ratio=ratio)
+        for _ in range(5):
+            v = np.column_stack([rng.uniform(5, 60, 2), rng.uniform(100, 130, 2),
+                                 rng.uniform(95, 125, 2), rng.uniform(5, 45, 2)])
+            a, b = solver.cost(pr, v), reference.cost(pr, v)
+            assert a == pytest.approx(b, rel=1e-9)
+
+
+@pytest.mark.parametrize("tc, tp, loaded", [(2, 3, False), (1, 4, False), (2, 3, True)])
+def test_complex_step_jacobian_matches_casadi_to_1e_9(bundled, tc, tp, loaded):
+    """d torque/dv and d x_res/dv by complex step through the compiled cycle map against
+    CasADi's algorithmic differentiation of the SX form (dynamometer and a free torque load,
+    where spark reaches the speed state)."""
+    from enginecal.sim.transient import TorqueLoad
+
+    load = TorqueLoad(40.0) if loaded else None
+    cfg = NmpcConfig(control_horizon=tc, prediction_horizon=tp)
+    s = NmpcSolver(bundled, cfg, load=load)
+    f = bundled.casadi_function(s.p)
+    pr = _problem(bundled, cfg, load=load)
+    rng = np.random.default_rng(7)
+    v_sym = casadi.SX.sym("v", 4 * tc)
+    x = casadi.DM(pr.x0)
+    tq, xr = [], []
+    for k in range(tp):
+        m = min(k, tc - 1)
+        u = casadi.vertcat(v_sym[4 * m:4 * m + 4], pr.cmv_cmd[k], pr.load_torque_nm[k],
+                           pr.dyno_rpm[k])
+        x, y = f(x, u)
+        tq.append(y[0])
+        xr.append(y[2])
+    jac = casadi.Function("j", [v_sym], [casadi.jacobian(casadi.vertcat(*tq), v_sym),
+                                         casadi.jacobian(casadi.vertcat(*xr), v_sym)])
+    for _ in range(3):
+        v = np.column_stack([rng.uniform(8, 40, tc), rng.uniform(105, 125, tc),
+                             rng.uniform(101, 121, tc), rng.uniform(15, 40, tc)]).ravel()
+        gt, gx = s.output_jacobian(pr, v)
+        jt, jx = (np.array(a) for a in jac(v))
+        assert np.abs(gt - jt).max() <= 1e-9 * max(1.0, np.abs(jt).max())
+        assert np.abs(gx - jx).max() <= 1e-9 * max(1e-3, np.abs(jx).max())
+        assert np.abs(jt).max() > 0.1  # not trivially zero
+
+
+# ------------------------------------------------------------------ the QP
+def _brute_force_qp(h, g, cmat, b):
+    """Enumerate active sets (KKT with non-negative multipliers, primal feasible)."""
+    n, m = g.size, b.size
+    best = None
+    for q in range(0, n + 1):
+        for act in itertools.combinations(range(m), q):
+            a = cmat[list(act)]
+            kkt = np.block([[h, -a.T], [a, np.zeros((q, q))]])
+            try:
+                sol = np.linalg.solve(kkt, np.concatenate([-g, b[list(act)]]))
+            except np.linalg.LinAlgError:
+                continue
+            x, lam = sol[:n], sol[n:]
+            if np.all(lam >= -1e-9) and np.all(cmat @ x - b >= -1e-9):
+                f = 0.5 * x @ h @ x + g @ x
+                if best is None or f < best[0]:
+                    best = (f, x)
+    return best
+
+
+def test_dual_active_set_qp_matches_enumeration():
+    rng = np.random.default_rng(11)
+    for _ in range(25):
+        n = 4
+        a = rng.normal(size=(n, n))
+        h = a @ a.T + 0.1 * np.eye(n)
+        g = rng.normal(size=n) * 3
+        rows = [np.eye(n)[i] for i in range(n)] + [-np.eye(n)[i] for i in range(n)]
+        d = np.zeros(n)
+        d[1], d[0] = 1.0, -1.0
+        rows += [d, -d]
+        cmat = np.array(rows)
+        b = np.concatenate([-rng.uniform(0.1, 1.0, n), -rng.uniform(0.1, 1.0, n),
+                            [-0.3, -0.3]])
+        x = np.zeros(n)
+        status, _changes = qp_dual_active_set(h, g, cmat, b, b.size, x, 100)
+        f_ref, x_ref = _brute_force_qp(h, g, cmat, b)
+        assert status == 0
+        assert np.all(cmat @ x - b >= -1e-9)
+        assert 0.5 * x @ h @ x + g @ x == pytest.approx(f_ref, rel=1e-9, abs=1e-12)
+        assert np.allclose(x, x_ref, atol=1e-7)
+    # infeasible: x0 ≥ 1 and −x0 ≥ 0
+    cmat = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    status, _ = qp_dual_active_set(np.eye(2), np.zeros(2), cmat, np.array([1.0, 0.0]), 2,
+                                   np.zeros(2), 100)
+    assert status == 1
+
+
+# ------------------------------------------------------------------ the solver
+def _feasible(cfg, pr, moves):
+    lo, hi = np.array(cfg.lower), np.array(cfg.upper)
+    dmax = np.array(cfg.rate_limit_per_s) * 120.0 / pr.x0[5]
+    prev = np.clip(pr.u_prev, lo, hi)
+    for m in moves:
+        if np.any(m < lo - 1e-9) or np.any(m > hi + 1e-9):
+            return False
+        if np.any(np.abs(m - prev) > dmax + 1e-9):
+            return False
+        prev = m
+    return True
+
+
+def test_solution_is_feasible_and_descends_and_tracks_torque(solver, bundled):
+    pr = _problem(bundled, solver.config, demand_ratio=1.3)
+    solver.reset()
+    res = solver.solve(pr, warm_start=False)
+    assert res.status == "converged" and res.usable
+    assert _feasible(solver.config, pr, res.moves)
+    assert res.cost < 0.5 * res.cost_start
+    assert res.cost == pytest.approx(solver.cost(pr, res.moves), rel=1e-12)
+    # the optimised first move raises the torque well above the held input's
+    _x1, y_held = bundled.step(pr.x0, [*pr.u_prev, 0.0, 0.0, pr.dyno_rpm[0]], solver.p)
+    assert res.torque_nm[0] > y_held[0] + 0.5 * (pr.torque_demand_nm[0] - y_held[0])
+    # warm start: the same problem again starts at its solution
+    again = solver.solve(pr, warm_start=True, initial=res.moves)
+    assert again.iterations <= 2 and again.cost == pytest.approx(res.cost, rel=1e-6)
+
+
+def test_rate_bound_binds_on_a_large_step(bundled):
+    cfg = NmpcConfig(rate_limit_per_s=(100.0, 150.0, 150.0, 300.0))  # throttle 6°/cycle
+    s = NmpcSolver(bundled, cfg)
+    pr = _problem(bundled, cfg, demand_ratio=1.6)
+    res = s.solve(pr, warm_start=False)
+    assert res.usable and _feasible(cfg, pr, res.moves)
+    step = 100.0 * 120.0 / pr.x0[5]
+    assert res.moves[0, 0] == pytest.approx(pr.u_prev[0] + step, abs=1e-6)
+
+
+def test_status_budget_and_iteration_cap(bundled):
+    pr = _problem(bundled, NmpcConfig(), demand_ratio=1.4)
+    res = NmpcSolver(bundled, NmpcConfig(max_iter=1)).solve(pr, warm_start=False)
+    # one iteration per SQP run; a second run (from the retarded spark) may follow
+    assert res.status == "max-iter" and res.iterations in (1, 2) and res.usable
+    res = NmpcSolver(bundled, NmpcConfig(time_budget_s=1e-6)).solve(pr, warm_start=False)
+    assert res.status == "over-budget" and not res.usable
+    assert _feasible(NmpcConfig(), pr, res.moves)
+
+
+def test_weights_switch_with_the_demand_direction(bundled):
+    cfg = NmpcConfig(decel=NmpcWeights(torque=0.0, residual=0.0))
+    s = NmpcSolver(bundled, cfg)
+    x0 = bundled.steady_state(2000.0, 15.0, 115.0, 111.0, 30.0)
+    ff = [15.0, 115.0, 111.0, 30.0]
+    kw = dict(torque_demand_nm=40.0, residual_ref=0.1, u_ref=ff)
+    up = NmpcProblem.build(cfg, x0, ff, demand_change_nm=+1.0, **kw)
+    down = NmpcProblem.build(cfg, x0, ff, demand_change_nm=-1.0, **kw)
+    r_up = s.solve(up, warm_start=False)
+    r_down = s.solve(down, warm_start=False)
+    assert np.abs(r_up.u - ff).max() > 0.5  # accel weights: it chases the torque
+    assert np.allclose(r_down.u, ff, atol=1e-6)  # decel set without output weights: FF
+
+
+@pytest.mark.parametrize("tc, tp", [(2, 3), (1, 2)])
+def test_costs_within_1_percent_of_ipopt_on_sampled_problems(bundled, tc, tp):
+    """~20 sampled problems (1500–3300 rpm): our cost within 1 % of IPOPT's from the same
+    start on all but at most one (a different local minimum is counted as a miss)."""
+    from enginecal.control.nmpc_reference import IpoptReference, sample_problem
+
+    cfg = NmpcConfig(control_horizon=tc, prediction_horizon=tp, time_budget_s=0.05)
+    s = NmpcSolver(bundled, cfg)
+    ref = IpoptReference(bundled, cfg)
+    rng = np.random.default_rng(2024)
+    gaps = []
+    for _ in range(12 if tc == 1 else 20):
+        pr = sample_problem(rng, bundled, cfg)
+        res = s.solve(pr, warm_start=False)
+        assert res.usable and _feasible(cfg, pr, res.moves)
+        ipo = ref.solve(pr, res.start)
+        gaps.append((res.cost - ipo.cost) / ipo.cost)
+    gaps = np.array(gaps)
+    assert np.sum(gaps > 0.01) <= 1, gaps
+    assert np.median(gaps) < 1e-4
