@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: demo test test-slow lint bench tables sensor-data calibration-data stability-data \
-	default-maps com-data clean
+	default-maps control-results com-data clean
 
 # Modules whose docstring examples run as doctests in CI (the public API and physics/).
 DOCTEST_MODULES := src/enginecal/__init__.py src/enginecal/errors.py src/enginecal/io.py \
@@ -69,6 +69,11 @@ stability-data: $(STAMP)
 # docs/calibration_results.json) and checks the maps on the engine; ~15-25 min on 2 cores.
 default-maps: $(STAMP)
 	$(PY) scripts/build_default_maps.py
+
+# Chapter 7 results: FF vs FF+NMPC on the COM, the mismatched COM and the engine, and the
+# horizon study (docs/control_results.json, docs/figures/control_*.png); ~5 min on 2 cores.
+control-results: $(STAMP)
+	$(PY) scripts/build_control_results.py
 
 # Regenerates the bundled control-oriented model of the default engine (src/enginecal/control/data/).
 com-data: $(STAMP)

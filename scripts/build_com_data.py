@@ -12,7 +12,7 @@
    → ``src/enginecal/control/data/com_validation.json``.
 
     python scripts/build_com_data.py [--n 240] [--n-dense 100] [--seed 0] [--reuse]
-                                     [--no-validate]
+                                     [--no-validate | --validate-only]
 
 About 20–40 min on 2 shared cores (steps 1 and 3; step 2 takes seconds).
 """
@@ -39,8 +39,15 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reuse", action="store_true", help="keep an existing com_runs.parquet")
     ap.add_argument("--no-validate", action="store_true")
+    ap.add_argument("--validate-only", action="store_true",
+                    help="only rerun step 3 on the bundled COM (after a change of the cycle map)")
     args = ap.parse_args()
     spec = load_engine()
+    if args.validate_only:
+        from enginecal.control.com import load_com
+
+        _validate(load_com(), spec)
+        return
     runs = DATA / "com_runs.parquet"
     t0 = time.perf_counter()
     if args.reuse and runs.exists():
@@ -66,6 +73,10 @@ def main() -> None:
           "throttle rel rms:", round(com.info["throttle_fit"]["rel_rms"], 4), flush=True)
     if args.no_validate:
         return
+    _validate(com, spec)
+
+
+def _validate(com, spec) -> None:
     rep = validate_com(com, spec, progress=lambda name, r: print(
         f"  {name}: steady torque errors "
         f"{[round(s['torque_error_pct'], 2) for s in r['steady']]} %, MAP response time "

@@ -209,11 +209,15 @@ def test_solution_is_feasible_and_descends_and_tracks_torque(solver, bundled):
     res = solver.solve(pr, warm_start=False)
     assert res.status == "converged" and res.usable
     assert _feasible(solver.config, pr, res.moves)
-    assert res.cost < 0.5 * res.cost_start
+    # the first cycle's torque follows the MAP at its start (the charge inducted before the
+    # step) and its spark, capped at the map's: the cost falls by what cycles 2..Tp allow
+    assert res.cost < res.cost_start
     assert res.cost == pytest.approx(solver.cost(pr, res.moves), rel=1e-12)
-    # the optimised first move raises the torque well above the held input's
-    _x1, y_held = bundled.step(pr.x0, [*pr.u_prev, 0.0, 0.0, pr.dyno_rpm[0]], solver.p)
-    assert res.torque_nm[0] > y_held[0] + 0.5 * (pr.torque_demand_nm[0] - y_held[0])
+    # from the second cycle on the optimised moves meet the demand, which the held input
+    # misses by more than 20 %
+    _xs, ys = bundled.simulate(pr.x0, [*pr.u_prev, 0.0, 0.0, pr.dyno_rpm[0]], 3, solver.p)
+    assert np.all(ys[1:, 0] < 0.8 * pr.torque_demand_nm[1:])
+    assert np.allclose(res.torque_nm[1:], pr.torque_demand_nm[1:], rtol=0.01)
     # warm start: the same problem again starts at its solution
     again = solver.solve(pr, warm_start=True, initial=res.moves)
     assert again.iterations <= 2 and again.cost == pytest.approx(res.cost, rel=1e-6)
@@ -273,3 +277,31 @@ def test_costs_within_1_percent_of_ipopt_on_sampled_problems(bundled, tc, tp):
     gaps = np.array(gaps)
     assert np.sum(gaps > 0.01) <= 1, gaps
     assert np.median(gaps) < 1e-4
+
+
+def test_the_compiled_solver_was_rebuilt_for_this_com_source():
+    """numba caches nmpc.py's compiled solver keyed on nmpc.py alone; the solver inlines
+    com.py's cycle map. An edit of com.py must come with an edit of nmpc.COM_SOURCE_HASH."""
+    import hashlib
+    from importlib import resources
+
+    from enginecal.control import nmpc
+
+    src = (resources.files("enginecal.control") / "com.py").read_bytes()
+    assert hashlib.sha256(src).hexdigest() == nmpc.COM_SOURCE_SHA256, (
+        "control/com.py changed: set nmpc.COM_SOURCE_SHA256 to its new SHA-256 (this also "
+        "invalidates nmpc's stale numba cache)")
+
+
+def test_the_compiled_rollout_is_the_com_cycle_map(solver, bundled):
+    """The solver's cost from its compiled rollout equals J recomputed from com.step."""
+    pr = _problem(bundled, solver.config, demand_ratio=1.2)
+    res = solver.solve(pr, warm_start=False)
+    x = pr.x0.copy()
+    tq = []
+    for k in range(solver.config.prediction_horizon):
+        m = min(k, solver.config.control_horizon - 1)
+        x, y = bundled.step(x, [*res.moves[m], pr.cmv_cmd[k], pr.load_torque_nm[k],
+                                pr.dyno_rpm[k]], solver.p)
+        tq.append(y[0])
+    assert np.allclose(res.torque_nm, tq, rtol=1e-12, atol=1e-9)

@@ -22,7 +22,6 @@ from enginecal.cli._common import (
     EngineOpt,
     JsonOpt,
     check_out,
-    console,
     emit_json,
     kv_table,
     load_spec,
@@ -161,8 +160,8 @@ def transient(
     if json_out:
         emit_json(summary)
         return
-    console().print(kv_table(f"{sc.name} on the {plant} plant: {len(rows)} cycles in "
-                             f"{wall:.1f} s", final.items()))
+    kv_table(f"{sc.name} on the {plant} plant: {len(rows)} cycles in "
+             f"{wall:.1f} s", final.items())
 
 
 def run_transient(sc, plant: str, spec, com_file=None, max_cycles: int = MAX_CYCLES) -> list:
@@ -285,6 +284,6 @@ def com_build(
     if json_out:
         emit_json(summary)
         return
-    console().print(kv_table(f"COM written to {out}", [
+    kv_table(f"COM written to {out}", [
         ("rows", summary["rows"]), ("throttle area rel. rms", summary["throttle_fit_rel_rms"]),
-        *((f"{k} network rel. rmse", v["rel_rmse"]) for k, v in summary["networks"].items())]))
+        *((f"{k} network rel. rmse", v["rel_rmse"]) for k, v in summary["networks"].items())])

@@ -226,6 +226,22 @@ def make_plant(kind: str, scenario, spec, com):
                            sections=sections, solution=sol)
 
 
+def _within_com_throttle_range(cfg, com):
+    """``cfg`` with its throttle bounds intersected with the plate angles the COM's throttle
+    was fitted on (``info["throttle_fit"]["range_deg"]``): outside them the cubic area law is
+    an extrapolation (on the default COM it passes 5× the closed plate's leakage at 0°, so an
+    NMPC that closed the throttle fully emptied the engine's manifold far faster than it
+    predicted and undershot a torque cut by 65 %)."""
+    rng = (com.info or {}).get("throttle_fit", {}).get("range_deg")
+    if not rng:
+        return cfg
+    lo, hi = list(cfg.lower), list(cfg.upper)
+    lo[0], hi[0] = max(lo[0], float(rng[0])), min(hi[0], float(rng[1]))
+    if lo[0] >= hi[0]:
+        return cfg
+    return cfg.model_copy(update={"lower": tuple(lo), "upper": tuple(hi)})
+
+
 class ControlRun:
     """One closed-loop run: ``rows`` (one per cycle), ``metrics``
     (:func:`enginecal.control.metrics.closed_loop_metrics` plus ``active_cycles`` and
@@ -280,7 +296,8 @@ def run_control(scenario, plant: str = "com", controller: str = "nmpc", *, spec=
 
             def t0_fn(plant, t0=t0):
                 return t0
-        cfg = nmpc_config if nmpc_config is not None else NmpcConfig()
+        cfg = _within_com_throttle_range(nmpc_config if nmpc_config is not None
+                                         else NmpcConfig(), com)
         solver = NmpcSolver(com, cfg, None if load.__class__.__name__ == "Dynamometer"
                             else load, sections)
         ctl = NmpcController(ff, solver, switching, t0_fn)

@@ -303,10 +303,16 @@ def _cycle_map(p, x, u, x_next, y, act, mean, work):
         x_next[i + 1] = act[i]
     pm_kpa = mean[0] * 1e-3
     spark = u[3]
-    torque = _net(p, int(p[P_NET_TQ]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
-    xres = _net(p, int(p[P_NET_XRES]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
-    bsfc = _net(p, int(p[P_NET_BSFC]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
-    nox_ei = _net(p, int(p[P_NET_NOX]), rpm, pm_kpa, mean[2], mean[3], spark, mean[4], work)
+    # the charges burned in this cycle were inducted about half a cycle before its middle (four
+    # cylinders, 180° apart; intake precedes the power stroke by 360–540°): their torque,
+    # residual, bsfc and NOx follow the MAP, cams and CMV at the cycle's start, the spark of
+    # this cycle (the high-fidelity engine's torque lags its cycle-mean MAP by 0.5–0.75 cycle
+    # after a throttle step, docs/design.md §6.7)
+    pc_kpa = x[0] * 1e-3
+    torque = _net(p, int(p[P_NET_TQ]), rpm, pc_kpa, x[2], x[3], spark, x[4], work)
+    xres = _net(p, int(p[P_NET_XRES]), rpm, pc_kpa, x[2], x[3], spark, x[4], work)
+    bsfc = _net(p, int(p[P_NET_BSFC]), rpm, pc_kpa, x[2], x[3], spark, x[4], work)
+    nox_ei = _net(p, int(p[P_NET_NOX]), rpm, pc_kpa, x[2], x[3], spark, x[4], work)
     air_kg = m_air  # over the cycle, all cylinders
     fuel_kg = air_kg * p[P_FUEL_AIR]
     omega = rpm * math.pi / 30.0

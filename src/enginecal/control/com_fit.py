@@ -169,7 +169,10 @@ def fit_com(spec, data: dict, sections=None, hidden: tuple[int, int] | None = No
                          "input_lo": model.x_lo_.tolist(), "input_hi": model.x_hi_.tolist()}
     info = {"engine": spec.name, "rows": len(cols["rpm"]),
             "rows_extra": 0 if ext is None else len(ext["rpm"]),
-            "throttle_fit": {"rel_rms": rel_rms, "rows": n_thr}, "networks": fit_info,
+            "throttle_fit": {"rel_rms": rel_rms, "rows": n_thr,
+                             "range_deg": [float(np.nanmin(cols["throttle_deg"])),
+                                           float(np.nanmax(cols["throttle_deg"]))]},
+            "networks": fit_info,
             "seed": seed}
     return ControlOrientedModel(scalars, networks, info)
 

@@ -188,6 +188,11 @@ class NmpcConfig(BaseModel):
       the NOx peak of the 1500 rpm torque step fourfold over the feed-forward's (0.153
       against 0.039 g/s; with the bound 0.044 g/s; 2° of margin gave 0.053); None: only
       ``upper``;
+    * ``spark_retard_max_deg`` 10°: nor fall below it by more than this — the torque reserve
+      of spark retard, as ECUs bound it for combustion stability and exhaust temperature: on
+      the engine a 25° retard at 1500 rpm and 50 N m (blocked CMV, 26–35 % residual) gave
+      partial burns and a torque 40 % below the COM's prediction (the COM, trained on
+      settled runs, does not know them); None: only ``lower``;
     * ``secant`` on: the structured SR1 model of the residual curvature (Gauss–Newton alone
       crawls where the torque error is large and the spark near MBT);
     * ``max_iter`` 8, ``time_budget_s`` 2 ms: the worst case stays below 2 ms per cycle (a
@@ -221,6 +226,8 @@ class NmpcConfig(BaseModel):
     qp_max_iter: int = Field(100, ge=1, le=10000, description="active-set changes per QP")
     spark_advance_max_deg: float | None = Field(
         0.0, ge=0.0, le=50.0, description="spark command ≤ feed-forward spark + this [deg]")
+    spark_retard_max_deg: float | None = Field(
+        10.0, ge=0.0, le=50.0, description="spark command ≥ feed-forward spark − this [deg]")
     secant: bool = Field(True, description="add the structured secant (SR1) model of the "
                          "residual curvature to the Gauss–Newton Hessian")
 
@@ -372,6 +379,9 @@ class NmpcProblem:
         if config.spark_advance_max_deg is not None:  # spark retards from the map, never
             s_max = float(np.min(self.u_ref[:, 3])) + config.spark_advance_max_deg  # past MBT
             lim[1, 3] = max(min(lim[1, 3], s_max), lim[0, 3] + 1e-6)
+        if config.spark_retard_max_deg is not None:
+            s_min = float(np.max(self.u_ref[:, 3])) - config.spark_retard_max_deg
+            lim[0, 3] = min(max(lim[0, 3], s_min), lim[1, 3] - 1e-6)
         lim[2] = np.array(config.rate_limit_per_s) * 120.0 / self.x0[5]
         u_prev = np.clip(self.u_prev, lim[0], lim[1])
         return (self.x0, u_prev, ref, self.weights(config).vector(), config.scales(), lim)
@@ -1144,6 +1154,12 @@ def _spark_saddle(v, yt, ref, lim, tc) -> bool:
 SADDLE_PROBE_MIN_COST = 1e-3
 """The second run (from the retarded spark) is tried only above this cost J (about a 2 %
 torque error over the horizon): near a set point the first run's solution is kept."""
+COM_SOURCE_SHA256 = "944e326d1678c692d1adcec9f90795cb319eb844d4436a82861431d8c8cc95c3"
+"""SHA-256 of control/com.py this module was last checked against. The compiled solver
+inlines the COM's cycle map from com.py's code objects, but numba's ``cache=True`` keys the
+cache of these functions on this file only: after an edit of com.py alone the cached solver
+would keep the old cycle map. tests/control/test_nmpc.py fails until this hash is updated,
+and updating it (an edit of this file) invalidates the stale cache."""
 RETARD_START_DEG = 15.0
 """Spark retard [deg] of the third start candidate (:meth:`NmpcSolver.start_candidates`)."""
 
