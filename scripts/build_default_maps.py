@@ -62,6 +62,10 @@ def main() -> None:
         if "verify" in old:
             report["verify"] = old["verify"]
     shutil.copyfile(maps, DATA / "maps_default.parquet")
+    from enginecal.calibration.maps import read_maps
+    from enginecal.calibration.plots import write_map_figures
+
+    write_map_figures(read_maps(maps), WORK)  # the figures of the current plotting code
     FIGURES.mkdir(parents=True, exist_ok=True)
     for png in sorted(WORK.glob("*.png")):
         shutil.copyfile(png, FIGURES / f"calibration_{png.name}")

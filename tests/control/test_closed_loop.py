@@ -73,9 +73,13 @@ def test_a_failed_solve_sends_the_feed_forward_and_is_counted():
 
 
 def test_nmpc_reaches_the_torque_step_sooner_than_feed_forward_on_the_com():
+    from enginecal.control.nmpc import NmpcConfig
+
     sc = load_scenario("torque_step_1500")
     ff = run_control(sc, "com", "ff").metrics
-    mpc = run_control(sc, "com", "nmpc").metrics
+    # a generous time budget: the control, not this (shared, loaded) machine's speed, is
+    # tested here; the real-time figures are benchmarks/bench_nmpc.py's
+    mpc = run_control(sc, "com", "nmpc", nmpc_config=NmpcConfig(time_budget_s=0.05)).metrics
     assert mpc["fallbacks"] == 0 and mpc["unsettled_steps"] == 0
     # sooner than the feed-forward on every step; the dissertation's <= 2 cycles holds on the
     # step up, the step down takes 3 (the COM's torque follows the MAP of the cycle's start)

@@ -57,8 +57,12 @@ def write_map_figures(table: dict, out_dir: str | Path, cov_limit_pct: float = 3
         fig, axes = plt.subplots(1, len(objs), figsize=(5.2 * len(objs), 4.0), squeeze=False)
         for ax, obj in zip(axes[0], objs, strict=True):
             r, b, Z = grid_of(table, obj, col)
-            pc = ax.pcolormesh(r, b, Z, shading="nearest", cmap="viridis")
-            fig.colorbar(pc, ax=ax)
+            # COV: the colour scale ends at 4x the limit (a few cells far beyond it, e.g. a
+            # fuel-only optimum in the misfire region, would wash out the rest of the map)
+            vmax = 4.0 * cov_limit_pct if col == "cov_imep_pct" else None
+            pc = ax.pcolormesh(r, b, Z, shading="nearest", cmap="viridis", vmin=(
+                0.0 if vmax else None), vmax=vmax)
+            fig.colorbar(pc, ax=ax, extend="max" if vmax else "neither")
             _, _, C = grid_of(table, obj, "cmv")
             if r.size > 1 and b.size > 1 and np.nanmax(np.nan_to_num(C)) > 0:
                 ax.contour(r, b, np.nan_to_num(C), levels=[0.5], colors="w", linewidths=1.2)
