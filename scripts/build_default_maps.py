@@ -50,8 +50,16 @@ def main() -> None:
     if not args.skip_calibrate:
         summary = _cli("calibrate", "--rpm", "1000:6000:250", "--bmep-kpa", "50:850:50",
                        "--objective", "both", "--full-load", "wot", "--out", str(WORK))
-    else:
+    else:  # the findings again, by the current code, from the maps
+        from enginecal.calibration.findings import chapter5_findings
+        from enginecal.calibration.maps import read_maps
+        from enginecal.engines.spec import load_engine
+
         summary = read_json(WORK / "calibration.json", "summary")
+        v = load_engine().valves
+        summary["findings"] = chapter5_findings(read_maps(maps), {
+            "overlap_deg": float(v.overlap_deg), "icl_atdc": float(v.intake.default_centreline),
+            "ecl_btdc": float(v.exhaust.default_centreline)})
     report: dict = {"calibration": summary}
     out_json = ROOT / "docs/calibration_results.json"
     if not args.skip_verify:

@@ -247,3 +247,22 @@ def test_bmep_from_wot_keeps_the_ceiling_and_does_not_chase_noise(monkeypatch, s
     assert len(calls) == 5
     assert sol.outputs["bmep_kpa"] <= 400.0
     assert abs(sol.outputs["bmep_kpa"] - 398.0) <= 0.05 * 398.0
+
+
+def test_target_bmep_across_a_misfire_jump_is_an_error_not_another_load(monkeypatch):
+    """BMEP(d) that jumps from a misfire (−17 kPa) to a fired 154 kPa at d = 1 cm: the bracket
+    holds a jump, not a root, so a 50 kPa target raises instead of returning 154 kPa (the
+    calibrated maps' check at 1000 rpm / 50 kPa / largest overlap did just that)."""
+    import types
+
+    import enginecal.sim.engine as se
+
+    def fake_run(engine, op, warm=None, record_traces=False):
+        bmep = 154.0 if op.throttle_dia_cm >= 1.0 else -17.0
+        return types.SimpleNamespace(outputs={"bmep_kpa": bmep, "spark_btdc": 30.0},
+                                     warm_start=None)
+
+    monkeypatch.setattr(se, "_run_mode", fake_run)
+    op = se.OperatingPoint(rpm=1000.0, bmep_kpa=50.0, spark_btdc=30.0)
+    with pytest.raises(ValueError, match=r"^bmep_kpa: 50: not reached at 1000 rpm"):
+        se._solve_bmep_fixed_spark(object(), op)

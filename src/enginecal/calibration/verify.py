@@ -128,7 +128,6 @@ def verify_maps(maps: Any, spec: Any = None, *, cells: int = 20, objective: str 
             s = engine_search(c["rpm"], c["bmep_kpa"], c["cmv"], ENGINE_SEARCH_GRID["icl_atdc"],
                               ENGINE_SEARCH_GRID["ecl_btdc"], np.unique(spark), run=run,
                               reference=(c["icl_atdc"], c["ecl_btdc"], c["spark_btdc"]))
-            s.pop("points", None)
             searches.append(s)
         rep["engine_search"] = searches
     return rep

@@ -852,6 +852,11 @@ def solve_bmep(engine: Engine, op: OperatingPoint, warm_start: dict | None = Non
     return sol
 
 
+BMEP_TARGET_TOL = 0.02
+"""A target-BMEP solve that ends farther than this share (or 2 kPa) from its target raises
+(twice the cycle-to-cycle drift of a converged part-load point, docs/design.md §6.6)."""
+
+
 def _solve_bmep_fixed_spark(engine: Engine, op: OperatingPoint, warm_start: dict | None = None,
                             xtol_cm: float = 0.005, record_traces: bool = False,
                             d_guess_cm: float | None = None) -> EngineSolution:
@@ -929,6 +934,13 @@ def _solve_bmep_fixed_spark(engine: Engine, op: OperatingPoint, warm_start: dict
         p = op.model_copy(update={"throttle_dia_cm": d, "bmep_kpa": None})
         sol = _run_mode(engine, p, warm[0])
         warm[0] = sol.warm_start
+    got = sol.outputs["bmep_kpa"]
+    if not abs(got - target) <= max(BMEP_TARGET_TOL * target, 2.0):
+        # BMEP(d) is not monotonic here (the engine misfires or burns partially on one side):
+        # the bracket held a jump, not a root; a point at another load is no answer
+        raise ValueError(
+            f"bmep_kpa: {target:g}: not reached at {op.rpm:g} rpm (the solved throttle gives "
+            f"{got:.0f} kPa: BMEP is not monotonic in the throttle here, e.g. misfires)")
     if record_traces:
         p = op.model_copy(update={"throttle_dia_cm": d, "bmep_kpa": None,
                                   "spark_btdc": sol.outputs["spark_btdc"]})
