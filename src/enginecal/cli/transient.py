@@ -168,7 +168,7 @@ def run_transient(sc, plant: str, spec, com_file=None, max_cycles: int = MAX_CYC
     """Rows of a scenario on a plant ("hifi" | "com"), torque demands by COM feed-forward."""
     from enginecal.control.com import load_com
     from enginecal.control.com_plant import ComPlant, com_feedforward
-    from enginecal.control.scenario import make_load, run_scenario
+    from enginecal.control.scenario import RecordingPlant, make_load, run_scenario
     from enginecal.engines.sections_transient import transient_sections
 
     sections = transient_sections(spec)
@@ -205,28 +205,12 @@ def run_transient(sc, plant: str, spec, com_file=None, max_cycles: int = MAX_CYC
         if n[0] >= max_cycles:
             raise _Stop
 
-    rows: list = []
+    rec = RecordingPlant(the_plant)
     try:
-        rows = run_scenario(sc, _Recording(the_plant, rows), controller, progress)
+        run_scenario(sc, rec, controller, progress)
     except _Stop:
         pass
-    return rows
-
-
-class _Recording:
-    """A plant wrapper that keeps every row, so a stopped run keeps what it made."""
-
-    def __init__(self, plant, rows: list) -> None:
-        self._plant = plant
-        self._rows = rows
-
-    def __getattr__(self, name):
-        return getattr(self._plant, name)
-
-    def step_cycle(self, *a, **k):
-        row = self._plant.step_cycle(*a, **k)
-        self._rows.append(row)
-        return row
+    return rec.rows
 
 
 @com_app.command("build")

@@ -132,6 +132,7 @@ class NmpcController:
         self.active_cycles = 0
         self._last_demand: float | None = None
         self._since_change = 10**9
+        self._last_step_nm = 0.0  # the last demand change that started a transient [N m]
 
     def __call__(self, plant, demand_nm, segment) -> dict[str, float]:
         from enginecal.control.nmpc import NmpcProblem
@@ -140,7 +141,7 @@ class NmpcController:
         change = 0.0 if self._last_demand is None else demand - self._last_demand
         if self._last_demand is not None and abs(change) > self.switching.demand_change_nm:
             self._since_change = 0
-            self._change = change
+            self._last_step_nm = change
         else:
             self._since_change += 1
         self._last_demand = demand
@@ -160,12 +161,12 @@ class NmpcController:
         dyno = getattr(getattr(plant, "load", None), "rpm", None)
         t0 = time.perf_counter()
         try:
-            prob = NmpcProblem.build(self.solver.config, x0, np.clip(
-                u_prev, self.solver.config.lower, self.solver.config.upper),
-                demand, ref.residual_fraction, u_ref, cmv_cmd=ref.cmv,
-                load_torque_nm=self.load_torque_nm(plant),
-                dyno_rpm=float(dyno) if dyno is not None else float(x0[5]),
-                demand_change_nm=getattr(self, "_change", change))
+            # u_prev is clipped into the problem's bounds by NmpcProblem.arrays
+            prob = NmpcProblem.build(self.solver.config, x0, u_prev, demand,
+                                     ref.residual_fraction, u_ref, cmv_cmd=ref.cmv,
+                                     load_torque_nm=self.load_torque_nm(plant),
+                                     dyno_rpm=float(dyno) if dyno is not None else float(x0[5]),
+                                     demand_change_nm=self._last_step_nm)
             res = self.solver.solve(prob)
             ok, status, dt = res.usable, res.status, res.solve_time_s
         except (ValueError, ArithmeticError) as exc:  # a bad state: feed-forward, counted
@@ -179,24 +180,6 @@ class NmpcController:
             return ref.commands()
         return {"throttle_deg": float(res.u[0]), "icl_atdc": float(res.u[1]),
                 "ecl_btdc": float(res.u[2]), "spark_btdc": float(res.u[3]), "cmv": ref.cmv}
-
-
-class _Measured:
-    """A plant wrapper keeping its last row (the controller's measurement) and every row."""
-
-    def __init__(self, plant) -> None:
-        self._plant = plant
-        self.last_row: dict | None = None
-        self.rows: list[dict] = []
-
-    def __getattr__(self, name):
-        return getattr(self._plant, name)
-
-    def step_cycle(self, *a, **k):
-        row = self._plant.step_cycle(*a, **k)
-        self.last_row = row
-        self.rows.append(row)
-        return row
 
 
 def make_plant(kind: str, scenario, spec, com):
@@ -264,7 +247,7 @@ def run_control(scenario, plant: str = "com", controller: str = "nmpc", *, spec=
     from enginecal.control.feedforward import FeedForward
     from enginecal.control.metrics import closed_loop_metrics
     from enginecal.control.nmpc import NmpcConfig, NmpcSolver
-    from enginecal.control.scenario import make_load, run_scenario
+    from enginecal.control.scenario import RecordingPlant, make_load, run_scenario
     from enginecal.engines.sections_transient import transient_sections
     from enginecal.engines.spec import load_engine
     from enginecal.sim.transient import VehicleLoad
@@ -301,7 +284,7 @@ def run_control(scenario, plant: str = "com", controller: str = "nmpc", *, spec=
         solver = NmpcSolver(com, cfg, None if load.__class__.__name__ == "Dynamometer"
                             else load, sections)
         ctl = NmpcController(ff, solver, switching, t0_fn)
-    measured = _Measured(the_plant)
+    measured = RecordingPlant(the_plant)
     n = [0]
 
     class _Stop(Exception):

@@ -45,6 +45,7 @@ from enginecal.errors import EnginecalError, bad
 __all__ = [
     "InitialPoint",
     "LoadModel",
+    "RecordingPlant",
     "Scenario",
     "Segment",
     "bundled_scenarios",
@@ -246,6 +247,25 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 
 # ------------------------------------------------------------------------------- running
+class RecordingPlant:
+    """A plant wrapper keeping every row it made (``rows``) and the last one (``last_row``,
+    a controller's measurement), so a run stopped early keeps what it made."""
+
+    def __init__(self, plant) -> None:
+        self._plant = plant
+        self.last_row: dict | None = None
+        self.rows: list[dict] = []
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def step_cycle(self, *a, **k):
+        row = self._plant.step_cycle(*a, **k)
+        self.last_row = row
+        self.rows.append(row)
+        return row
+
+
 Controller = Callable[[object, float, object], dict]
 """controller(plant, torque_demand_nm, segment) → command changes (a dict of Commands fields)."""
 
