@@ -40,6 +40,8 @@ import argparse
 import json
 from pathlib import Path
 
+from enginecal.sensors.burn import CASCADE_SETTINGS
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "src/enginecal/calibration/data"
 SENSOR_DATA = ROOT / "src/enginecal/sensors/data"
@@ -178,11 +180,10 @@ BURN_SENSOR_SOURCES = ("burn_runs.parquet", "maf_reference_runs.parquet",
 before the calibration runs."""
 
 
-BURN_SENSOR_SETTINGS = {"seed": 0, "start": 8, "max_hidden": 12, "states": ("residual_fraction",),
-                        "n_members": 6, "state_hidden": (22, 22)}
-"""The burn sensor as a cascade: a residual-fraction network (22 neurons per layer: at 12 it
-held out 85 %, at 22 93 % within ±5 %, and the burn committee follows it) feeding a committee of
-six burn networks; one network of the six features held out 80–87 %."""
+BURN_SENSOR_SETTINGS = {"seed": 0, **CASCADE_SETTINGS}
+"""The burn sensor as a cascade (enginecal.sensors.burn.CASCADE_SETTINGS): a residual-fraction
+committee feeding a committee of six burn networks; one network of the six features held out
+80–87 %."""
 
 
 def rebuild_burn_sensor(calibration_runs_file: Path) -> None:

@@ -55,7 +55,9 @@ def test_bundled_burn_sensor_fits_its_held_out_runs(runs, sensor):
     m = error_metrics(hold["burn_10_90_deg"], sensor.predict(hold))
     print(f"burn sensor {sensor.model.structure_}: hold-out {m}")
     assert m == pytest.approx(sensor.report["holdout"])
-    assert m["n"] >= 350 and m["within"] >= 0.90 and m["rmse"] <= 4.0  # was 0.80, 4.5
+    # the issue-12 target, 95 % within ±5 % (one network held out 0.80, the cascade with one
+    # 300-epoch residual network 0.936 and RMSE 3.6°; with the committee state 0.962, 1.4°)
+    assert m["n"] >= 350 and m["within"] >= 0.95 and m["rmse"] <= 2.0
 
 
 def test_burn_sensor_keeps_the_physics(sensor):
@@ -99,7 +101,8 @@ def test_structure_search_on_the_burn_campaign(runs):
     s = build_burn_sensor(t, **{k: p[k] for k in ("seed", "holdout_fraction", "start",
                                                   "max_hidden", "n_restarts", "max_epochs",
                                                   "gamma", "output_transform", "states",
-                                                  "n_members", "state_hidden")})
+                                                  "n_members", "state_hidden",
+                                                  "state_members", "state_max_epochs")})
     hist = bundled.report["history"]
     assert [h["test_within"] for h in s.report["history"]] == pytest.approx(
         [h["test_within"] for h in hist], abs=1e-9)

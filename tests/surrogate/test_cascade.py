@@ -118,3 +118,53 @@ def test_a_small_table_gets_state_networks_it_can_fit():
     m = CascadeEnsemble(("state",), n_members=1, hidden=(2, 2), feature_hidden=(12, 12),
                         max_epochs=20).fit(t, "y", inputs=["x1", "x2", "cmv"])
     assert m.feature_networks_["state"].n_parameters_ <= 40
+
+
+def test_committee_network_is_exactly_the_members_mean():
+    """committee_network: one network whose output is the mean of its members' (in ln y for a
+    log output), with the chain-rule gradient of that mean; members of another table are
+    refused."""
+    from enginecal.surrogate import committee_network
+
+    t = _table(200, 5)
+    for transform in ("identity", "log"):
+        ms = [MLPSurrogate((4, 3), n_restarts=1, max_epochs=40, seed=s,
+                           output_transform=transform).fit(t, "y", inputs=["x1", "x2", "cmv"])
+              for s in (1, 2, 3)]
+        c = committee_network(ms, t, "y")
+        assert c.hidden == (12, 9) and c.structure_ == "3-12-9-1"
+        q = _table(50, 6)
+        each = np.array([m.predict(q) for m in ms])
+        mean = np.exp(np.log(each).mean(axis=0)) if transform == "log" else each.mean(axis=0)
+        np.testing.assert_allclose(c.predict(q), mean, rtol=1e-12)
+        g = np.mean([m.predict_gradient(q) / (m.predict(q)[:, None] if transform == "log"
+                                               else 1.0) for m in ms], axis=0)
+        g = g * (mean[:, None] if transform == "log" else 1.0)
+        np.testing.assert_allclose(c.predict_gradient(q), g, rtol=1e-9, atol=1e-12)
+        assert np.array_equal(c.in_domain(q), ms[0].in_domain(q))
+        assert c.train_rmse_ < max(m.train_rmse_ for m in ms)
+    other = MLPSurrogate((4, 3), n_restarts=1, max_epochs=20).fit(
+        _table(150, 7), "y", inputs=["x1", "x2", "cmv"])
+    with pytest.raises(ValueError, match=r"members\[1\]"):
+        committee_network([ms[0], other])
+
+
+def test_state_committee_feeds_the_cascade_and_survives_save(tmp_path):
+    t = _table(300, 8)
+    kw = dict(n_members=2, hidden=(4, 4), feature_hidden=(4, 4), max_epochs=60, seed=2)
+    one = CascadeEnsemble(("state",), **kw).fit(t, "y", inputs=["x1", "x2", "cmv"])
+    four = CascadeEnsemble(("state",), feature_members=4, feature_max_epochs=80, **kw).fit(
+        t, "y", inputs=["x1", "x2", "cmv"])
+    assert four.feature_networks_["state"].hidden == (16, 16)
+    # the committee state is the better state network on fresh rows
+    q = _table(400, 9)
+    err = [np.sqrt(np.mean((m.feature_networks_["state"].predict(q) - q["state"]) ** 2))
+           for m in (one, four)]
+    assert err[1] < err[0]
+    path = tmp_path / "c.json"
+    four.save(path)
+    back = CascadeEnsemble.load(path)
+    assert back.feature_members == 4 and back.feature_max_epochs == 80
+    np.testing.assert_array_equal(back.predict(q), four.predict(q))
+    with pytest.raises(ValueError, match="feature_members"):
+        CascadeEnsemble(("state",), feature_members=0).fit(t, "y", inputs=["x1", "x2", "cmv"])

@@ -144,7 +144,7 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
                         max_hidden: int = 20, n_restarts: int = 3, max_epochs: int = 300,
                         holdout_source: str = "calibration", criterion=None,
                         holdout_criterion=None, n_members: int = 6,
-                        state_hidden: tuple[int, int] = (12, 12),
+                        state_hidden: tuple[int, int] = (12, 12), state_members: int = 1,
                         progress: Callable[[dict], None] | None = None):
     """The inverse network of ``role`` (``fuel``, ``map``, ``burn``) by the structure search.
 
@@ -156,7 +156,8 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
     runs), ``holdout_criterion`` the one the hold-out is reported against (default the same
     ±5 % / 95 %; a stricter search leaves a margin for the hold-out's sampling error).
     A role in :data:`INVERSE_STATES` (the burn duration) is a
-    :class:`enginecal.surrogate.CascadeEnsemble`: state networks of ``state_hidden``, then
+    :class:`enginecal.surrogate.CascadeEnsemble`: state networks of ``state_hidden`` (each the
+    mean of ``state_members``), then
     ``n_members`` burn networks of the structure the search finds; the hold-out report adds
     the share of held-out runs inside its domain. Returns the fitted
     :class:`enginecal.surrogate.MLPSurrogate` (or ``CascadeEnsemble``).
@@ -183,7 +184,8 @@ def fit_inverse_network(tables: Sequence[Mapping[str, np.ndarray]], role: str, *
         states = INVERSE_STATES[role]
         model = CascadeEnsemble(tuple(c for c, _ in states),
                                 feature_transforms={c: tr for c, tr in states},
-                                feature_hidden=state_hidden, n_members=n_members,
+                                feature_hidden=state_hidden, feature_members=state_members,
+                                n_members=n_members,
                                 start=start, max_hidden=max_hidden, n_restarts=n_restarts,
                                 max_epochs=max_epochs, criterion=crit, seed=seed,
                                 output_transform=transform)

@@ -49,7 +49,8 @@ def maf_build(
     engine: EngineOpt = None,
     seed: SeedOpt = 0,
     restarts: Annotated[int, typer.Option("--restarts")] = 5,
-    epochs: Annotated[int, typer.Option("--epochs")] = 300,
+    epochs: Annotated[int | None, typer.Option(
+        "--epochs", help="LM epochs per network [default: 300; 1000 with --cascade]")] = None,
     start: Annotated[int, typer.Option("--start", help="First hidden size (reference).")] = 4,
     max_hidden: Annotated[int, typer.Option("--max-hidden", help="Largest hidden size.")] = 30,
     temperature_exponent: Annotated[float | None, typer.Option(
@@ -240,7 +241,7 @@ def burn_build(
     restarts: Annotated[int, typer.Option("--restarts")] = 5,
     epochs: Annotated[int, typer.Option("--epochs")] = 300,
     cascade: Annotated[bool, typer.Option(
-        "--cascade", help="A residual-fraction network feeding a committee of six burn "
+        "--cascade", help="A residual-fraction committee feeding a committee of six burn "
         "networks (the bundled sensor; the runs need residual_fraction; docs/design.md "
         "§6.4), instead of one network.")] = False,
     as_json: JsonOpt = False,
@@ -254,7 +255,7 @@ def burn_build(
             --out work/burn_sensor.json
     """
     from enginecal.io import check_input_file
-    from enginecal.sensors.burn import BURN_INPUTS, build_burn_sensor
+    from enginecal.sensors.burn import BURN_INPUTS, CASCADE_SETTINGS, build_burn_sensor
     from enginecal.sensors.runs import read_runs
 
     _check_build_options(seed, restarts, epochs)
@@ -263,10 +264,10 @@ def burn_build(
     check_out(out, "out", inputs=list(store), suffixes=[".json"])
     need = [*BURN_INPUTS, "burn_10_90_deg", *(("residual_fraction",) if cascade else ())]
     runs, counts = read_runs(store, require=need)
-    extra = ({"states": ("residual_fraction",), "start": 8, "max_hidden": 12}
-             if cascade else {})
-    sensor = build_burn_sensor(runs, seed=seed, n_restarts=restarts, max_epochs=epochs,
-                               **extra)
+    extra = dict(CASCADE_SETTINGS) if cascade else {"max_epochs": 300}
+    if epochs is not None:
+        extra["max_epochs"] = epochs
+    sensor = build_burn_sensor(runs, seed=seed, n_restarts=restarts, **extra)
     sensor.report["runs"] = counts
     sensor.save(out)
     r = sensor.report

@@ -93,6 +93,13 @@ class BurnCascadeConfig(NetworkConfig):
 
     burn_members: int = Field(6, ge=1, le=32)
     burn_max_hidden: int = Field(12, ge=1, le=64)
+    burn_state_members: int = Field(1, ge=1, le=16)
+    """Networks averaged per state of the cascade (the residual fraction, and the MAP of the
+    inverse network)."""
+    burn_epochs: int = Field(300, ge=1, le=5000)
+    """LM epochs of every network of the cascade (the bundled sensor: 4 state networks,
+    1000 epochs, enginecal.sensors.burn.CASCADE_SETTINGS; the bundled inverse network: 1
+    and 300)."""
 
 
 class MapsConfig(_Section):

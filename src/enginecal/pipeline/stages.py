@@ -319,7 +319,9 @@ def run_sensors(ctx: StageContext) -> StageOutput:
                                         camp["maf_reference2"]])
         burn = build_burn_sensor(burn_runs, seed=cfg.seed, start=cfg.start,
                                  max_hidden=cfg.burn_max_hidden, n_restarts=cfg.n_restarts,
-                                 states=("residual_fraction",), n_members=cfg.burn_members)
+                                 states=("residual_fraction",), n_members=cfg.burn_members,
+                                 state_members=cfg.burn_state_members,
+                                 max_epochs=cfg.burn_epochs)
         burn.report["runs"] = bcounts
         burn.save(d / "burn_sensor.json")
     figs = plot_maf_figures(maf, d, runs=maf_runs)
@@ -419,9 +421,12 @@ def run_inverse(ctx: StageContext) -> StageOutput:
         sensor = calibration_training_table(sruns, bounds, source="sensor_campaigns")
         for role in INVERSE_OUTPUTS:
             burn = role == "burn"
+            cascade = {"state_members": cfg.burn_state_members,
+                       "max_epochs": cfg.burn_epochs} if burn else {}
             m = fit_inverse_network([cal, sensor], role, seed=cfg.seed, start=cfg.start,
                                     max_hidden=cfg.burn_max_hidden if burn else cfg.max_hidden,
-                                    n_restarts=cfg.n_restarts, n_members=cfg.burn_members)
+                                    n_restarts=cfg.n_restarts, n_members=cfg.burn_members,
+                                    **cascade)
             m.save(d / f"{role}_inverse.json")
             models[role] = m
     fig = parity_figure(models, d / "parity.png",

@@ -40,6 +40,16 @@ __all__ = ["BURN_INPUTS", "BurnDurationSensor", "build_burn_sensor", "plot_burn_
 
 BURN_INPUTS = ("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "spark_btdc", "cmv")
 FEATURES = ("ln_rpm", "icl_atdc", "ecl_btdc", "map_kpa", "spark_btdc", "cmv")
+CASCADE_SETTINGS = {"states": ("residual_fraction",), "start": 8, "max_hidden": 12,
+                    "n_members": 6, "state_hidden": (22, 22), "state_members": 4,
+                    "max_epochs": 1000}
+"""The bundled sensor's cascade (``enginecal sensor burn build --cascade``): the residual
+fraction as the mean of four 22-22 networks, then a committee of six burn networks from 8 to 12
+neurons per layer, every network trained for 1000 LM epochs. On the default engine's 393
+held-out runs the residual state held out 93 % within ±5 % as one network of 300 epochs, 95 %
+at 1000 epochs (94 % at 2500: over-fitted) and 96 % as four of them; on that state the burn
+committee held out 94.4 % at 300 epochs per member and 95.2–95.7 % at 1000 (8, 10, 12 neurons;
+the members stopped at their epoch limit at 300). On the true residual it holds out 97.5 %."""
 OUTPUT = "burn_10_90_deg"
 
 
@@ -100,6 +110,9 @@ class BurnDurationSensor(Estimator):
         pressure) is what the burn depends on: on the default engine's runs the true residual
         as a seventh input held out 97.5 % within ±5 % against 85–87 % without it. Empty
         (default): one network, as sensors saved before this option.
+    state_members, state_max_epochs : networks averaged per state and their LM epochs
+        (None: ``max_epochs``); the residual state is the cascade's limit (see
+        :class:`enginecal.surrogate.CascadeEnsemble`'s ``feature_members``).
 
     Learned attributes
     ------------------
@@ -138,8 +151,11 @@ class BurnDurationSensor(Estimator):
                  criterion: ErrorCriterion | None = None, start: int = 4, max_hidden: int = 30,
                  n_restarts: int = 5, max_epochs: int = 300, gamma: float = 1.0,
                  output_transform: str = "log", states: tuple[str, ...] = (),
-                 n_members: int = 6, state_hidden: tuple[int, int] = (22, 22)):
+                 n_members: int = 6, state_hidden: tuple[int, int] = (22, 22),
+                 state_members: int = 1, state_max_epochs: int | None = None):
         self.states = states
+        self.state_members = state_members
+        self.state_max_epochs = state_max_epochs
         self.n_members = n_members
         self.state_hidden = state_hidden
         self.seed = seed
@@ -222,7 +238,8 @@ class BurnDurationSensor(Estimator):
             model = CascadeEnsemble(
                 states, feature_transforms={c: "log" for c in states
                                             if c == "residual_fraction"},
-                feature_hidden=tuple(self.state_hidden), n_members=self.n_members,
+                feature_hidden=tuple(self.state_hidden), feature_members=self.state_members,
+                feature_max_epochs=self.state_max_epochs, n_members=self.n_members,
                 start=self.start, max_hidden=self.max_hidden, n_restarts=self.n_restarts,
                 max_epochs=self.max_epochs, criterion=crit, seed=self.seed,
                 output_transform=self.output_transform)
@@ -327,7 +344,8 @@ def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.
                       max_hidden: int = 30, n_restarts: int = 5, max_epochs: int = 300,
                       gamma: float = 1.0, output_transform: str = "log",
                       states: tuple[str, ...] = (), n_members: int = 6,
-                      state_hidden: tuple[int, int] = (22, 22),
+                      state_hidden: tuple[int, int] = (22, 22), state_members: int = 1,
+                      state_max_epochs: int | None = None,
                       progress: Callable[[dict], None] | None = None) -> BurnDurationSensor:
     """Structure search on campaign runs: ``BurnDurationSensor(**settings).fit(runs)``."""
     return BurnDurationSensor(seed=seed, holdout_fraction=holdout_fraction,
@@ -335,6 +353,7 @@ def build_burn_sensor(runs: dict, *, seed: int = 0, holdout_fraction: float = 0.
                               n_restarts=n_restarts, max_epochs=max_epochs, gamma=gamma,
                               output_transform=output_transform, states=states,
                               n_members=n_members, state_hidden=state_hidden,
+                              state_members=state_members, state_max_epochs=state_max_epochs,
                               ).fit(runs, progress=progress)
 
 

@@ -5,6 +5,7 @@
   :class:`enginecal.estimator.Estimator` (``fit(table)``, ``predict``, ``predict_gradient``,
   ``in_domain``, ``save`` / ``load``).
 * :func:`structure_search` — the systematic procedure of Fig. 3-6.
+* :func:`committee_network` — the mean of networks trained on one table, as one network.
 * :class:`CascadeEnsemble` — state networks feeding a committee of networks (the burn-duration
   inverse network: MAP and residual fraction first).
 * :func:`save_model` / :func:`load_model` (JSON or NPZ, never pickle) and
@@ -13,7 +14,7 @@
 
 from enginecal.surrogate.cascade import CascadeEnsemble
 from enginecal.surrogate.domain import ValidityDomain
-from enginecal.surrogate.mlp import MLPSurrogate, TrainingRecord
+from enginecal.surrogate.mlp import MLPSurrogate, TrainingRecord, committee_network
 from enginecal.surrogate.search import (
     ErrorCriterion,
     SearchResult,
@@ -30,6 +31,7 @@ __all__ = [
     "SearchResult",
     "TrainingRecord",
     "ValidityDomain",
+    "committee_network",
     "error_metrics",
     "export_onnx",
     "load_model",

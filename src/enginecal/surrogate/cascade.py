@@ -44,7 +44,7 @@ from enginecal.io import json_safe
 from enginecal.surrogate import network as net
 from enginecal.surrogate.data import as_matrix
 from enginecal.surrogate.domain import ValidityDomain
-from enginecal.surrogate.mlp import MLPSurrogate
+from enginecal.surrogate.mlp import MLPSurrogate, committee_network
 from enginecal.surrogate.network import n_parameters, value_and_gradient_one
 from enginecal.surrogate.search import ErrorCriterion
 
@@ -127,6 +127,13 @@ class CascadeEnsemble(Estimator):
         as a residual fraction; default ``"identity"``).
     feature_hidden : (int, int)
         Hidden layers of the state networks.
+    feature_members : int
+        Networks averaged per state (≥ 1; :func:`enginecal.surrogate.committee_network`
+        makes their mean one network). 1 (default): one network per state.
+    feature_max_epochs : int or None
+        LM epochs of the state networks (None: ``max_epochs``). The burn sensor's residual
+        state held out 93 % within ±5 % at 300 epochs, 95 % at 1000, 94 % at 2500 (one
+        network each), and 96 % as the mean of four at 1000.
     n_members : int
         Networks in the committee (≥ 1).
     hidden : (int, int) or None
@@ -157,7 +164,8 @@ class CascadeEnsemble(Estimator):
 
     def __init__(self, features: Sequence[str] = ("map_kpa",), *,
                  feature_transforms: Mapping[str, str] | None = None,
-                 feature_hidden: tuple[int, int] = (12, 12), n_members: int = 6,
+                 feature_hidden: tuple[int, int] = (12, 12), feature_members: int = 1,
+                 feature_max_epochs: int | None = None, n_members: int = 6,
                  hidden: tuple[int, int] | None = None, start: int = 4, max_hidden: int = 20,
                  n_restarts: int = 3, max_epochs: int = 300,
                  criterion: ErrorCriterion | None = None, seed: int = 0,
@@ -168,6 +176,8 @@ class CascadeEnsemble(Estimator):
         self.features = features
         self.feature_transforms = feature_transforms
         self.feature_hidden = feature_hidden
+        self.feature_members = feature_members
+        self.feature_max_epochs = feature_max_epochs
         self.n_members = n_members
         self.hidden = hidden
         self.start = start
@@ -186,6 +196,11 @@ class CascadeEnsemble(Estimator):
             raise bad("features", repr(self.features), "a non-empty list of column names")
         if not (isinstance(self.n_members, int) and self.n_members >= 1):
             raise bad("n_members", repr(self.n_members), "an integer >= 1")
+        if not (isinstance(self.feature_members, int) and self.feature_members >= 1):
+            raise bad("feature_members", repr(self.feature_members), "an integer >= 1")
+        fe = self.feature_max_epochs
+        if fe is not None and not (isinstance(fe, int) and fe >= 1):
+            raise bad("feature_max_epochs", repr(fe), "an integer >= 1, or None")
         if self.output_transform not in ("identity", "log"):
             raise bad("output_transform", repr(self.output_transform), "'identity' or 'log'")
         for f, tr in dict(self.feature_transforms or {}).items():
@@ -235,10 +250,14 @@ class CascadeEnsemble(Estimator):
             # its rows can fit (as the search stops growing), not an error
             while n_parameters(len(inputs), h1, h2) > int(ok.sum()) and max(h1, h2) > 1:
                 h1, h2 = max(h1 - 1, 1), max(h2 - 1, 1)
-            nets[f] = MLPSurrogate((h1, h2), n_restarts=1,
-                                   max_epochs=self.max_epochs, seed=self.seed * 1000 + 11 + j,
-                                   output_transform=transforms.get(f, "identity")
-                                   ).fit(t, f, inputs=inputs)
+            epochs = self.max_epochs if self.feature_max_epochs is None else \
+                self.feature_max_epochs
+            group = [MLPSurrogate((h1, h2), n_restarts=1, max_epochs=epochs,
+                                  seed=self.seed * 1000 + 11 + j + 50 * k,
+                                  output_transform=transforms.get(f, "identity")
+                                  ).fit(t, f, inputs=inputs)
+                     for k in range(self.feature_members)]
+            nets[f] = committee_network(group, t, f)
         first = nets[self.features[0]]
         for f, m in nets.items():
             if m.categories_ != first.categories_:

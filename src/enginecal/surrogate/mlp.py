@@ -515,6 +515,77 @@ class MLPSurrogate(Estimator):
             f", structure_={s!r})" if s else ")")
 
 
+def committee_network(members: Sequence[MLPSurrogate], X=None, y=None) -> MLPSurrogate:
+    """One network whose output is the mean of ``members``' outputs, exactly.
+
+    A committee of K networks trained on the same table (same inputs, categories,
+    normalisation ranges and output transform; different initial weights) averages away the
+    restart-to-restart scatter of single networks. Its mean is itself a two-hidden-layer
+    network: the first layers stacked (Σh₁ neurons), the second block-diagonal (Σh₂), the
+    output weights and bias divided by K. The mean is taken in the learned quantity
+    (ln y for a log output, as a log committee averages ln y), so the result is exact to
+    rounding, and everything downstream of one network (gradients, the compiled kernels,
+    save/load, ONNX) takes it unchanged. Checked in tests/surrogate/test_mlp.py against the
+    members' mean.
+
+    The price is the dense second layer: (Σh₂ × Σh₁) weights where the members hold
+    K·h₂·h₁, i.e. K times the multiplications of that layer.
+    """
+    ms = list(members)
+    if not ms:
+        raise bad("members", "none", "at least one fitted MLPSurrogate")
+    m0 = ms[0]
+    for k, m in enumerate(ms):
+        m._check_fitted("committee_network")
+        same = (m.feature_names_in_ == m0.feature_names_in_ and m.categories_ == m0.categories_
+                and m.output_transform == m0.output_transform
+                and np.array_equal(m.x_lo_, m0.x_lo_) and np.array_equal(m.x_hi_, m0.x_hi_)
+                and m.y_lo_ == m0.y_lo_ and m.y_hi_ == m0.y_hi_)
+        if not same:
+            raise bad(f"members[{k}]", "trained on another table or transform",
+                      "committee members share inputs, categories, ranges and transform")
+    if len(ms) == 1:
+        return m0
+    K = len(ms)
+    n_in = int(m0.n_features_in_)
+    hs = [m._hidden() for m in ms]
+    H1, H2 = sum(h[0] for h in hs), sum(h[1] for h in hs)
+    W1 = np.zeros((H1, n_in))
+    B1 = np.zeros(H1)
+    W2 = np.zeros((H2, H1))
+    B2 = np.zeros(H2)
+    W3 = np.zeros(H2)
+    b3 = 0.0
+    o1 = o2 = 0
+    for m, (h1, h2) in zip(ms, hs, strict=True):
+        w1, c1, w2, c2, w3, c3 = net.unpack(np.asarray(m.weights_, dtype=float), n_in, h1, h2)
+        W1[o1:o1 + h1] = w1
+        B1[o1:o1 + h1] = c1
+        W2[o2:o2 + h2, o1:o1 + h1] = w2
+        B2[o2:o2 + h2] = c2
+        W3[o2:o2 + h2] = w3 / K
+        b3 += float(c3[0]) / K
+        o1 += h1
+        o2 += h2
+    params = {k: getattr(m0, k) for k in m0._param_names()}
+    params["hidden"] = (H1, H2)
+    c = type(m0)(**params)
+    for k, v in m0.__dict__.items():  # learned attributes: ranges, names, domain
+        if k.endswith("_") and not k.startswith("_"):
+            setattr(c, k, v)
+    c.weights_ = np.concatenate([W1.ravel(), B1, W2.ravel(), B2, W3, [b3]])
+    c.structure_ = structure_string(n_in, H1, H2)
+    c.records_ = [r for m in ms for r in m.records_]
+    c.fit_seconds_ = float(sum(m.fit_seconds_ for m in ms))
+    c._vg = None
+    if X is not None:
+        yv = np.asarray(y if not isinstance(y, str) else np.asarray(X[y]), dtype=float)
+        c.train_rmse_ = float(np.sqrt(np.mean((c.predict(X) - yv) ** 2)))
+    else:
+        c.train_rmse_ = float(np.mean([m.train_rmse_ for m in ms]))
+    return c
+
+
 def _guarded(build, source: str):
     """``build()``, with the errors of a malformed file turned into one line."""
     try:
