@@ -81,13 +81,13 @@ def test_nmpc_reaches_the_torque_step_sooner_than_feed_forward_on_the_com():
     # tested here; the real-time figures are benchmarks/bench_nmpc.py's
     mpc = run_control(sc, "com", "nmpc", nmpc_config=NmpcConfig(time_budget_s=0.05)).metrics
     assert mpc["fallbacks"] == 0 and mpc["unsettled_steps"] == 0
-    # sooner than the feed-forward on every step; the dissertation's <= 2 cycles holds on the
-    # step up; the step down takes 4 on the maps of the 2000-run calibration (3 on the earlier
-    # 1000-run maps; the feed-forward 10 against 6): the COM's torque follows the MAP of the
-    # cycle's start, and the lower cell's cams sit 15° of ICL away
+    # sooner than the feed-forward on every step, and the dissertation's <= 2 cycles on both
+    # (the feed-forward 6 and 10): the step down needs the 15° spark reserve and the decel
+    # weights of NmpcConfig (with 10° and inputs 0.01 it took 4 cycles: the COM's torque
+    # follows the MAP of the cycle's start, and the lower cell's cams sit 15° of ICL away)
     assert all(m < f for m, f in zip(mpc["settle_cycles_5pct_per_step"],
                                      ff["settle_cycles_5pct_per_step"], strict=True))
-    assert mpc["settle_cycles_5pct_per_step"][0] <= 2 and mpc["settle_cycles_5pct"] <= 4
+    assert mpc["settle_cycles_5pct"] <= 2
     assert mpc["nox_peak_g_per_s"] <= ff["nox_peak_g_per_s"] * 1.01
     assert 0 < mpc["active_cycles"] < mpc["cycles"]  # FF alone in the steady parts
 

@@ -195,10 +195,17 @@ class NmpcConfig(BaseModel):
       set-point value, as for torque, would weigh 1° of cam 5× less than 1° of spark);
     * ``torque_scale_min_nm`` 10 N m, ``residual_scale_min`` 0.02: floors of the set-point
       normalisation, so a demand near 0 N m (a tip-out) does not blow the weight up;
-    * ``accel``: torque 1, residual 0.1, inputs 0.01, moves 0.01 — torque tracking first (a
-      5 % torque error costs as much as a 13° throttle or 6° cam deviation from the
-      feed-forward); ``decel``: residual 0.5 — at falling MAP the residual fraction rises and
-      combustion stability is the limit (§7.5.1: separate Q, R for both directions);
+    * ``accel``: torque 1, residual 0.1, inputs 0.01, moves 0.01 — torque tracking first (a 5 %
+      torque error costs as much as a 13° throttle or 6° cam deviation from the feed-forward; a
+      residual weight of 0.2–0.3, which holds the residual nearer its map value on a tip-in and
+      so the NOx, left the COM-mismatch plant's 3000 rpm step up unsettled or at 10 cycles for
+      the tip-in); ``decel``: residual 0.5 — at falling MAP the residual fraction rises and
+      combustion stability is the limit (§7.5.1: separate Q, R for both directions), inputs and
+      moves 0.003 (was 0.01): on a step down the map's cams of the lower cell sit 15° of ICL
+      away, and at 0.01 a cam excursion toward the low-air end (26° from the feed-forward's ICL)
+      cost as much as a 6.5 % torque error, so the solver kept the cams near the feed-forward
+      and missed the ±5 % band in cycle 2 of the COM's 1500 rpm 90→50 N m step by 0.25 N m
+      (52.75 N m; with 0.003: inside in cycle 2);
     * ``spark_advance_max_deg`` 0°: the spark command may not exceed the feed-forward (map)
       spark by more than this — the maps' spark is at or before MBT, so spark is the fast
       torque-*reduction* actuator (retard); without the bound the solver cut torque by
@@ -206,11 +213,23 @@ class NmpcConfig(BaseModel):
       the NOx peak of the 1500 rpm torque step fourfold over the feed-forward's (0.153
       against 0.039 g/s; with the bound 0.044 g/s; 2° of margin gave 0.053); None: only
       ``upper``;
-    * ``spark_retard_max_deg`` 10°: nor fall below it by more than this — the torque reserve
+    * ``spark_retard_max_deg`` 15°: nor fall below it by more than this — the torque reserve
       of spark retard, as ECUs bound it for combustion stability and exhaust temperature: on
       the engine a 25° retard at 1500 rpm and 50 N m (blocked CMV, 26–35 % residual) gave
       partial burns and a torque 40 % below the COM's prediction (the COM, trained on
-      settled runs, does not know them); None: only ``lower``;
+      settled runs, does not know them); None: only ``lower``. 15° (was 10°): on a step
+      down the torque of the first two cycles is the old MAP's (the manifold empties in
+      about three cycles even with the plate at the COM's fitted minimum), so spark is the
+      only actuator that cuts it in time; with 10° the COM's 3000 rpm 110→60 N m step
+      could not reach the band in cycle 2 with any command (at best 66.7 N m against
+      63.0), with 15° 58.1 N m; measured (COM, NMPC, with the decel weights above):
+      settle 1500 [2, 4] → [2, 2], 3000 [3, 3] → [3, 2], tip-in [3, 5] (either), and the
+      tip-out's NOx peak 0.382 → 0.319 g/s against the feed-forward's 0.394 (10° could not
+      leave the over-advanced side of the MBT saddle at the tip-out's high MAP); on the
+      engine ("hifi") settle 3000 [3, 4] → [3, 2], tip-out NOx peak 0.392 → 0.327 g/s,
+      the residual fraction ≤ 0.30 (1500 rpm) and ≤ 0.20 (3000 rpm), far from the
+      partial-burn case — but the undershoot after the 3000 rpm step down grows 13 → 20 %
+      of the step (the engine's MAP falls faster than the COM's at the closed plate);
     * ``secant`` on: the structured SR1 model of the residual curvature (Gauss–Newton alone
       crawls where the torque error is large and the spark near MBT);
     * ``max_iter`` 8, ``time_budget_s`` 2 ms: the worst case stays below 2 ms per cycle (a
@@ -229,7 +248,8 @@ class NmpcConfig(BaseModel):
     torque_scale_min_nm: float = Field(10.0, gt=0.0, description="floor of s_T [N m]")
     residual_scale_min: float = Field(0.02, gt=0.0, le=1.0, description="floor of s_x [-]")
     accel: NmpcWeights = Field(default_factory=NmpcWeights)
-    decel: NmpcWeights = Field(default_factory=lambda: NmpcWeights(residual=0.5))
+    decel: NmpcWeights = Field(default_factory=lambda: NmpcWeights(
+        residual=0.5, input=(0.003,) * 4, move=(0.003,) * 4))
     max_iter: int = Field(8, ge=1, le=100, description="SQP iteration cap per run (a solve "
                           "makes at most two runs: the second from the retarded spark)")
     time_budget_s: float = Field(2e-3, gt=0.0, le=1.0, description="wall-clock budget [s]")
@@ -245,7 +265,7 @@ class NmpcConfig(BaseModel):
     spark_advance_max_deg: float | None = Field(
         0.0, ge=0.0, le=50.0, description="spark command ≤ feed-forward spark + this [deg]")
     spark_retard_max_deg: float | None = Field(
-        10.0, ge=0.0, le=50.0, description="spark command ≥ feed-forward spark − this [deg]")
+        15.0, ge=0.0, le=50.0, description="spark command ≥ feed-forward spark − this [deg]")
     secant: bool = Field(True, description="add the structured secant (SR1) model of the "
                          "residual curvature to the Gauss–Newton Hessian")
 
