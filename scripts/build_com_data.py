@@ -1,8 +1,13 @@
 """Rebuild the bundled control-oriented model of the default engine (issue 13).
 
-1. steady high-fidelity runs on a 240-point Latin hypercube (speed, throttle, cams, spark, CMV)
-   and a 100-point one over the scenarios' part-load region
-   → ``src/enginecal/control/data/com_runs.parquet`` (``--reuse`` keeps an existing file);
+1. steady high-fidelity runs on a 240-point Latin hypercube (speed, throttle, cams, spark, CMV),
+   a 100-point one over the scenarios' part-load region and a 300-point one over the same
+   region settled to a tighter tolerance (:func:`enginecal.control.com_data.collect_com_dataset`)
+   then a COM fitted to those and 200 points where the controllers run (the feed-forward's
+   commands on the bundled maps, with spark retard and cam offsets:
+   :func:`enginecal.control.com_data.feedforward_plan`)
+   → ``src/enginecal/control/data/com_runs.parquet`` (``--reuse`` keeps an existing file and
+   runs only the plans it lacks);
 2. the COM fitted to them, its networks also to the reference-ambient runs of the bundled sensor
    and calibration campaigns at the same speeds
    (:func:`enginecal.control.com_data.sensor_campaign_runs`: ~1200 rows from the sensor
@@ -11,10 +16,11 @@
 3. its validation against the high-fidelity transient engine on the chapter 6 step scenarios
    → ``src/enginecal/control/data/com_validation.json``.
 
-    python scripts/build_com_data.py [--n 240] [--n-dense 100] [--seed 0] [--reuse]
+    python scripts/build_com_data.py [--n 240] [--n-dense 100] [--n-fine 300] [--n-ff 200]
+                                     [--seed 0] [--reuse]
                                      [--no-validate | --validate-only]
 
-About 20–40 min on 2 shared cores (steps 1 and 3; step 2 takes seconds).
+About 40–60 min on 2 shared cores (steps 1 and 3; step 2 takes about 5 min).
 """
 
 from __future__ import annotations
@@ -23,7 +29,15 @@ import argparse
 import time
 from pathlib import Path
 
-from enginecal.control.com_data import collect_com_dataset, sensor_campaign_runs
+import numpy as np
+
+from enginecal.calibration.models import bundled_maps_path
+from enginecal.control.com_data import (
+    collect_com_dataset,
+    collect_feedforward_plan,
+    concat_runs,
+    sensor_campaign_runs,
+)
 from enginecal.control.com_fit import fit_com
 from enginecal.control.com_validate import validate_com
 from enginecal.engines.spec import load_engine
@@ -36,6 +50,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=240)
     ap.add_argument("--n-dense", type=int, default=100)
+    ap.add_argument("--n-fine", type=int, default=300)
+    ap.add_argument("--n-ff", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reuse", action="store_true", help="keep an existing com_runs.parquet")
     ap.add_argument("--no-validate", action="store_true")
@@ -50,22 +66,39 @@ def main() -> None:
         return
     runs = DATA / "com_runs.parquet"
     t0 = time.perf_counter()
-    if args.reuse and runs.exists():
-        cols = read_table(runs)
-    else:
-        def progress(i, n, row):
-            if i % 20 == 0:
-                print(f"  run {i + 1}/{n}  {time.perf_counter() - t0:.0f} s", flush=True)
+    def progress(i, n, row):
+        if i % 20 == 0:
+            print(f"  run {i + 1}/{n}  {time.perf_counter() - t0:.0f} s", flush=True)
 
-        cols = collect_com_dataset(spec, n=args.n, n_dense=args.n_dense, seed=args.seed,
-                                   progress=progress)
-        write_table(runs, cols, metadata={"plan": "com", "n": str(args.n),
-                                          "n_dense": str(args.n_dense), "seed": str(args.seed)})
+    meta = {"plan": "com", "n": str(args.n), "n_dense": str(args.n_dense),
+            "n_fine": str(args.n_fine), "seed": str(args.seed)}
+    if args.reuse and runs.exists():
+        cols = {k: np.asarray(v) for k, v in read_table(runs).items()}
+        have = {int(p) for p in np.unique(cols["plan"])}
+        todo = tuple(k for k, m in ((0, args.n), (1, args.n_dense), (2, args.n_fine))
+                     if m > 0 and k not in have)
+        if todo:
+            new = collect_com_dataset(spec, n=args.n, n_dense=args.n_dense, n_fine=args.n_fine,
+                                      seed=args.seed, progress=progress, parts=todo)
+            cols = concat_runs([cols, {k: new[k] for k in cols}])
+            write_table(runs, cols, metadata=meta)
+    else:
+        cols = collect_com_dataset(spec, n=args.n, n_dense=args.n_dense, n_fine=args.n_fine,
+                                   seed=args.seed, progress=progress)
+        write_table(runs, cols, metadata=meta)
     print(f"data: {len(cols['rpm'])} runs ({time.perf_counter() - t0:.0f} s)", flush=True)
     rpm = [float(v) for v in cols["rpm"]]
     extra = sensor_campaign_runs((0.95 * min(rpm), 1.05 * max(rpm)))
     print(f"extra: {len(extra['rpm'])} reference-ambient runs of the sensor and calibration "
           "campaigns", flush=True)
+    if args.n_ff > 0 and 3 not in {int(p) for p in np.unique(cols["plan"])}:
+        # plan 3 needs a COM for its throttle: the one fitted to plans 0-2
+        first = fit_com(spec, cols, seed=args.seed, extra=extra)
+        ff = collect_feedforward_plan(spec, first, bundled_maps_path(), n=args.n_ff,
+                                      seed=args.seed, progress=progress)
+        cols = concat_runs([cols, {k: ff[k] for k in cols}])
+        write_table(runs, cols, metadata={**meta, "n_ff": str(args.n_ff)})
+        print(f"data: {len(cols['rpm'])} runs with the feed-forward plan", flush=True)
     com = fit_com(spec, cols, seed=args.seed, extra=extra)
     com.save(DATA / "com_default.json")
     print("networks:", {k: (v["structure"], round(v["holdout"]["rel_rms_above_20pct_of_max"], 4))

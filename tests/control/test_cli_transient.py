@@ -72,3 +72,15 @@ def test_hifi_plant_runs_a_few_cycles(tmp_path):
     assert s["plant"] == "hifi" and s["cycles"] == 2
     cols = read_table(out)
     assert cols["rpm"][0] == pytest.approx(2000.0) and "torque_cyl1_nm" in cols
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--n-fine", "-1"], "n-fine"),
+    (["--n-ff", "5000"], "n-ff"),
+    (["--maps", "no/such/maps.parquet"], "maps"),
+])
+def test_com_build_bad_plan_sizes_are_one_line_errors(tmp_path, args, field):
+    r = runner.invoke(app, ["com", "build", "--out", str(tmp_path / "c.json"), *args])
+    assert r.exit_code != 0
+    assert isinstance(r.exception, EnginecalError)
+    assert str(r.exception).startswith(field) and "\n" not in str(r.exception)

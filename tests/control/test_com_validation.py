@@ -62,12 +62,10 @@ def test_bundled_validation_map_dynamics_meet_the_issue_targets():
     assert np.all(np.diff(taus) < 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13 target not met yet: the bundled COM's steady "
-                   "torque is within 2 % of the engine at 11 of the 13 validation points, but "
-                   "3.1 and 3.7 % (0.8-1.0 N m of 27) at the light-load point of "
-                   "throttle_step_3000, where the torque network's relative error is largest "
-                   "(see com_validation.json)")
 def test_bundled_validation_steady_torque_within_3_percent():
+    """Issue 13: the COM's steady torque within 3 % of the engine at every validation point
+    (2.4 % at worst since the fine dense plan joined the data; 3.7 % at the light-load
+    point of throttle_step_3000 without it)."""
     rep = _report()
     assert rep["max_steady_torque_error_pct"] <= 3.0
 

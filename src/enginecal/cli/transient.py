@@ -225,6 +225,16 @@ def com_build(
     n_dense: Annotated[int, typer.Option(
         "--n-dense", metavar="N", help="Steady points of the dense part-load plan, 0..2000.")]
     = 100,
+    n_fine: Annotated[int, typer.Option(
+        "--n-fine", metavar="N", help="Steady points of the second, finely settled dense "
+        "plan, 0..2000.")] = 300,
+    maps: Annotated[Path | None, typer.Option(
+        "--maps", metavar="PATH", help="Set-point maps (maps.parquet of `enginecal calibrate`): "
+        "with them, --n-ff more points where the feed-forward runs (a first fit sets their "
+        "throttle; docs/design.md §6.5).")] = None,
+    n_ff: Annotated[int, typer.Option(
+        "--n-ff", metavar="N", help="Points of the feed-forward plan (with --maps), "
+        "0..2000.")] = 200,
     save_data: Annotated[Path | None, typer.Option(
         "--save-data", metavar="PATH", help="Also write the collected runs (.parquet).")] = None,
     seed: Annotated[int, typer.Option("--seed", metavar="N", help="Seed of plan and fit.")] = 0,
@@ -247,6 +257,14 @@ def com_build(
         raise bad("n", n, "50..2000")
     if not 0 <= n_dense <= 2000:
         raise bad("n-dense", n_dense, "0..2000")
+    if not 0 <= n_fine <= 2000:
+        raise bad("n-fine", n_fine, "0..2000")
+    if not 0 <= n_ff <= 2000:
+        raise bad("n-ff", n_ff, "0..2000")
+    if maps is not None:
+        from enginecal.io import check_input_file
+
+        check_input_file(maps, "maps")
     inputs = [p for p in (data, engine) if p is not None]
     check_out(out, "out", inputs=inputs, suffixes=(".json",))
     check_out(save_data, "save-data", inputs=[*inputs, out], suffixes=(".parquet",))
@@ -255,7 +273,13 @@ def com_build(
     if data is not None:
         cols = read_table(data, "data")
     else:
-        cols = collect_com_dataset(spec, n=n, n_dense=n_dense, seed=seed)
+        cols = collect_com_dataset(spec, n=n, n_dense=n_dense, n_fine=n_fine, seed=seed)
+        if maps is not None and n_ff > 0:
+            from enginecal.control.com_data import collect_feedforward_plan, concat_runs
+
+            ff = collect_feedforward_plan(spec, fit_com(spec, cols, seed=seed), maps, n=n_ff,
+                                          seed=seed)
+            cols = concat_runs([cols, {k: ff[k] for k in cols}])
         if save_data is not None:
             write_table(save_data, cols, "save-data")
     com = fit_com(spec, cols, seed=seed)

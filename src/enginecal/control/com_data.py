@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 __all__ = ["COM_DENSE_RANGES", "COM_PLAN_RANGES", "collect_com_data", "collect_com_dataset",
-           "com_plan", "concat_runs"]
+           "collect_feedforward_plan", "com_plan", "concat_runs", "feedforward_plan"]
 
 COM_PLAN_RANGES: dict[str, tuple[float, float]] = {
     "rpm": (1000.0, 4000.0),
@@ -63,13 +63,66 @@ def com_plan(n: int, seed: int = 0, blocked_fraction: float = 0.3,
     return pts
 
 
+def feedforward_plan(com, maps, n: int = 200, seed: int = 0,
+                     rpm_range: tuple[float, float] = (1200.0, 3600.0),
+                     torque_range_nm: tuple[float, float] = (10.0, 130.0),
+                     spark_retard_deg: float = 15.0, cam_band_deg: float = 8.0) -> list[dict]:
+    """``n`` points where the controllers run: a Latin hypercube (seed ``seed + 11``) over
+    speed, torque demand, spark retard and both cams' offsets; each point is the map-based
+    feed-forward command of that demand (:class:`enginecal.control.feedforward.FeedForward`
+    on ``com`` and ``maps``: the maps' cams, spark and CMV, the COM's throttle), with the
+    spark retarded by up to ``spark_retard_deg`` and the cams moved by up to ±``cam_band_deg``
+    (the NMPC's reserve and its cam excursions; cams clipped to the COM plan's ranges).
+
+    The other plans hold the cams at random positions; the maps put them elsewhere (at
+    3000 rpm and 60 N m ICL 104°, ECL 91°), and there a COM fitted without these points
+    under-predicted the engine by 5 %, so the feed-forward's torque settled outside ±5 % of
+    the demand on the engine. Sorted for warm starts as :func:`com_plan`."""
+    from scipy.stats import qmc
+
+    from enginecal.control.feedforward import FeedForward
+
+    ff = FeedForward(com, maps)
+    u = qmc.LatinHypercube(d=5, seed=seed + 11).random(n)
+    lo_i, hi_i = COM_PLAN_RANGES["icl_atdc"]
+    lo_e, hi_e = COM_PLAN_RANGES["ecl_btdc"]
+    pts = []
+    for row in u:
+        rpm = rpm_range[0] + row[0] * (rpm_range[1] - rpm_range[0])
+        tq = torque_range_nm[0] + row[1] * (torque_range_nm[1] - torque_range_nm[0])
+        r = ff.reference(rpm, tq)
+        pts.append({"rpm": rpm, "throttle_deg": float(r.throttle_deg),
+                    "icl_atdc": float(np.clip(r.icl_atdc + (row[3] - 0.5) * 2 * cam_band_deg,
+                                              lo_i, hi_i)),
+                    "ecl_btdc": float(np.clip(r.ecl_btdc + (row[4] - 0.5) * 2 * cam_band_deg,
+                                              lo_e, hi_e)),
+                    "spark_btdc": float(np.clip(r.spark_btdc - row[2] * spark_retard_deg,
+                                                0.0, 50.0)),
+                    "cmv": float(r.cmv)})
+    pts.sort(key=lambda p: (p["cmv"], round(p["rpm"] / 250.0), p["throttle_deg"]))
+    return pts
+
+
+def collect_feedforward_plan(spec, com, maps, n: int = 200, seed: int = 0,
+                             progress: Callable[[int, int, dict], None] | None = None) -> dict:
+    """Plan 3 of the COM's data: :func:`feedforward_plan` run on the engine at
+    :data:`FINE_TOLERANCE`, with ``plan`` = 3. ``com`` is a COM fitted to plans 0–2 (it only
+    sets the throttle of each point)."""
+    cols = collect_com_data(spec, n=n, tolerance=FINE_TOLERANCE, progress=progress,
+                            points=feedforward_plan(com, maps, n=n, seed=seed))
+    cols["plan"] = np.full(len(cols["rpm"]), 3.0)
+    return cols
+
+
 def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002,
                      progress: Callable[[int, int, dict], None] | None = None,
-                     ranges: dict[str, tuple[float, float]] | None = None) -> dict:
+                     ranges: dict[str, tuple[float, float]] | None = None,
+                     points: list[dict] | None = None) -> dict:
     """Run the plan on the high-fidelity engine; returns columns (dict of arrays).
 
     ``tolerance`` is the steady solver's per-cycle settling tolerance (tighter than the 0.5 %
     default, so the data sit close to the periodic state the transient plant settles to).
+    ``points``: run these (keys as :func:`com_plan`'s) instead of the plan.
     """
     from enginecal.sim.engine import Engine, SimulationOptions
     from enginecal.sim.operating_point import OperatingPoint
@@ -78,7 +131,9 @@ def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002
     rows = []
     warm = None
     last_key = None
-    for i, p in enumerate(com_plan(n, seed, ranges=ranges)):
+    plan = com_plan(n, seed, ranges=ranges) if points is None else list(points)
+    n = len(plan)
+    for i, p in enumerate(plan):
         d_cm = spec.intake.throttle_equivalent_diameter_m(p["throttle_deg"]) * 100.0
         op = OperatingPoint(rpm=p["rpm"], throttle_dia_cm=max(d_cm, 0.3),
                             icl_atdc=p["icl_atdc"], ecl_btdc=p["ecl_btdc"],
@@ -108,23 +163,48 @@ def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002
     return cols
 
 
+FINE_TOLERANCE = 5e-4
+"""Settling tolerance of the fine dense plan (the broad and dense plans: 0.002)."""
+
+
 def collect_com_dataset(spec, n: int = 240, n_dense: int = 100, seed: int = 0,
-                        progress: Callable[[int, int, dict], None] | None = None) -> dict:
-    """The COM's training set: the broad plan (``n`` runs, seed ``seed``) and the dense plan
-    over the scenarios' region (``n_dense`` runs, seed ``seed + 1``), with a ``plan`` column
-    (0 broad, 1 dense)."""
-    parts = [collect_com_data(spec, n=n, seed=seed, progress=progress)]
-    if n_dense > 0:
-        parts.append(collect_com_data(spec, n=n_dense, seed=seed + 1, progress=progress,
-                                      ranges=COM_DENSE_RANGES))
-    return concat_runs(parts)
+                        n_fine: int = 300,
+                        progress: Callable[[int, int, dict], None] | None = None,
+                        parts: Sequence[int] = (0, 1, 2)) -> dict:
+    """The COM's training set, with a ``plan`` column:
+
+    0. the broad plan (``n`` runs, seed ``seed``);
+    1. the dense plan over the scenarios' region (``n_dense`` runs, seed ``seed + 1``);
+    2. a second dense plan over the same region (``n_fine`` runs, seed ``seed + 7``) settled
+       to :data:`FINE_TOLERANCE`. The scenarios' light-load points are where the steady
+       torque is a small difference of large terms (27 N m of brake torque at 3000 rpm and
+       40 kPa); with plans 0 and 1 alone the torque network missed the engine there by
+       3.1–3.7 % (target 3 %), with plan 2 by at most 2.4 %, and 1.3–2.4 % at every other
+       validation point.
+
+    ``parts``: the plans to run (the others are left out), e.g. ``(2,)`` to add plan 2 to
+    an existing set.
+    """
+    plans = {0: dict(n=n, seed=seed), 1: dict(n=n_dense, seed=seed + 1, ranges=COM_DENSE_RANGES),
+             2: dict(n=n_fine, seed=seed + 7, ranges=COM_DENSE_RANGES,
+                     tolerance=FINE_TOLERANCE)}
+    out = []
+    for k in parts:
+        if plans[k]["n"] > 0:
+            c = collect_com_data(spec, progress=progress, **plans[k])
+            c["plan"] = np.full(len(c["rpm"]), float(k))
+            out.append(c)
+    return concat_runs(out)
 
 
 def concat_runs(parts: list[dict]) -> dict:
-    """Columns of several collections one after the other, with the ``plan`` index column."""
+    """Columns of several collections one after the other, with the ``plan`` index column
+    (a part's own ``plan`` column where it has one, else its position)."""
     keys = [k for k in parts[0] if k != "plan"]
     out = {k: np.concatenate([np.asarray(p[k], dtype=float) for p in parts]) for k in keys}
-    out["plan"] = np.concatenate([np.full(len(p["rpm"]), float(i)) for i, p in enumerate(parts)])
+    out["plan"] = np.concatenate([np.asarray(p["plan"], dtype=float) if "plan" in p
+                                  else np.full(len(p["rpm"]), float(i))
+                                  for i, p in enumerate(parts)])
     return out
 
 

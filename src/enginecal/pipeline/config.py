@@ -130,6 +130,11 @@ class ComConfig(_Section):
     reuse_bundled: bool = True
     n: int = Field(240, gt=10, le=100_000)
     n_dense: int = Field(100, ge=0, le=100_000)
+    n_fine: int = Field(300, ge=0, le=100_000)
+    """Runs of the second, finely settled dense plan (enginecal.control.com_data)."""
+    n_ff: int = Field(200, ge=0, le=100_000)
+    """Runs where the controllers run: the feed-forward's commands on the maps stage's maps,
+    with spark retard and cam offsets (enginecal.control.com_data.feedforward_plan)."""
     seed: int = Field(0, ge=0)
     validate_com: bool = Field(True, alias="validate")
     """Run the validation steps (Figs. 6-6 to 6-8) on the engine (a few minutes)."""

@@ -563,7 +563,12 @@ def _map_caption(p: Path) -> str:
 def run_com(ctx: StageContext) -> StageOutput:
     """Chapter 6: the control-oriented model fitted to the engine and validated on it."""
     from enginecal.control.com import load_com
-    from enginecal.control.com_data import collect_com_dataset, sensor_campaign_runs
+    from enginecal.control.com_data import (
+        collect_com_dataset,
+        collect_feedforward_plan,
+        concat_runs,
+        sensor_campaign_runs,
+    )
     from enginecal.control.com_fit import fit_com
     from enginecal.control.com_validate import validate_com
     from enginecal.control.plots import plot_com_validation
@@ -585,12 +590,20 @@ def run_com(ctx: StageContext) -> StageOutput:
         if runs_file.is_file():
             cols = read_table(runs_file, "com_runs")
         else:
-            cols = collect_com_dataset(ctx.spec, n=cfg.n, n_dense=cfg.n_dense, seed=cfg.seed)
+            cols = collect_com_dataset(ctx.spec, n=cfg.n, n_dense=cfg.n_dense,
+                                       n_fine=cfg.n_fine, seed=cfg.seed)
             write_table(runs_file, cols, "out")
         rpm = [float(v) for v in cols["rpm"]]
         extra = sensor_campaign_runs(
             (0.95 * min(rpm), 1.05 * max(rpm)),
             paths=[str(ctx.path_of("campaigns", n)) for n in BUNDLED_CAMPAIGNS])
+        if cfg.n_ff > 0 and not np.any(np.asarray(cols["plan"]) == 3):
+            # the feed-forward plan needs a COM for its throttle: the one of plans 0-2
+            first = fit_com(ctx.spec, cols, seed=cfg.seed, extra=extra)
+            ff = collect_feedforward_plan(ctx.spec, first, ctx.path_of("maps", "maps"),
+                                          n=cfg.n_ff, seed=cfg.seed)
+            cols = concat_runs([cols, {k: ff[k] for k in cols}])
+            write_table(runs_file, cols, "out")
         com = fit_com(ctx.spec, cols, seed=cfg.seed, extra=extra)
         com.save(d / "com.json")
         if cfg.validate_com:
@@ -784,7 +797,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("maps", "Chapter 5 — optimal set-point maps", run_maps,
           ("engine", "cov", "inverse"), ("maps",), ("calibration", "surrogate"),
           {"quick": 40, "full": 120}),
-    Stage("com", "Chapter 6 — control-oriented model", run_com, ("campaigns",),
+    Stage("com", "Chapter 6 — control-oriented model", run_com, ("campaigns", "maps"),
           ("com", "criteria"),
           ("control/com.py", "control/com_fit.py", "control/com_data.py",
            "control/com_validate.py", "control/plots.py", "control/data"), _eta_com),
