@@ -232,9 +232,11 @@ class NmpcConfig(BaseModel):
       of the step (the engine's MAP falls faster than the COM's at the closed plate);
     * ``secant`` on: the structured SR1 model of the residual curvature (Gauss–Newton alone
       crawls where the torque error is large and the spark near MBT);
-    * ``max_iter`` 8, ``time_budget_s`` 2 ms: the worst case stays below 2 ms per cycle (a
-      cycle is 20 ms at 6000 rpm), the issue's bound; ``tol_rel`` 1e-8 on the QP's predicted
-      decrease relative to J, ``step_tol`` 1e-6 on the scaled step.
+    * ``max_iter`` 12 (8 until the 15° spark reserve), ``time_budget_s`` 2 ms: the worst
+      case stays below 2 ms per cycle (a cycle is 20 ms at 6000 rpm), the issue's bound; with
+      the wider spark band two of the benchmark's 200 cold problems stopped at 8 iterations
+      20 % and 1.4 % above IPOPT's cost; at 12 every one is within 1 %; ``tol_rel`` 1e-8 on
+      the QP's predicted decrease relative to J, ``step_tol`` 1e-6 on the scaled step.
     """
 
     model_config = _CFG
@@ -250,7 +252,7 @@ class NmpcConfig(BaseModel):
     accel: NmpcWeights = Field(default_factory=NmpcWeights)
     decel: NmpcWeights = Field(default_factory=lambda: NmpcWeights(
         residual=0.5, input=(0.003,) * 4, move=(0.003,) * 4))
-    max_iter: int = Field(8, ge=1, le=100, description="SQP iteration cap per run (a solve "
+    max_iter: int = Field(12, ge=1, le=100, description="SQP iteration cap per run (a solve "
                           "makes at most two runs: the second from the retarded spark)")
     time_budget_s: float = Field(2e-3, gt=0.0, le=1.0, description="wall-clock budget [s]")
     tol_rel: float = Field(1e-8, gt=0.0, lt=1.0,
