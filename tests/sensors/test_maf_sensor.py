@@ -136,20 +136,46 @@ def test_structure_search_on_the_campaign_reproduces_the_bundled_sensor(runs):
 
 
 def test_temperature_correction_matches_the_engine_it_was_measured_on(sensor):
-    """The stored exponent n reproduces the high-fidelity ṁ/MAP ratios at T_ref ± 30 K, and
-    the correction is exactly the scaling it states."""
+    """The stored n(ṁ₀) = n + slope·ln(ṁ₀/flow_ref) reproduces the high-fidelity ṁ/MAP
+    ratios at T_ref ± 30 K, and the correction is exactly the scaling it states."""
     fit = sensor.report["temperature_fit"]
-    n = sensor.temperature_exponent
-    assert n == fit["temperature_exponent"] and 0.0 < n <= 1.0
+    n, slope = sensor.temperature_exponent, sensor.temperature_exponent_slope
+    assert n == fit["temperature_exponent"] and slope == fit["temperature_exponent_slope"]
+    assert 0.0 < n <= 1.0 and slope > 0.0  # the walls heat a small flow more
     rows = fit["per_point"]
     for r in rows:
         ref = next(q for q in rows if q["rpm"] == r["rpm"] and q["t_amb_k"] == 298.15)
         sim = (r["air_flow_kg_per_h"] / r["map_kpa"]) / (ref["air_flow_kg_per_h"]
                                                           / ref["map_kpa"])
-        assert sim == pytest.approx((298.15 / r["t_amb_k"]) ** n, rel=0.015)
-    base = sensor.predict(point(2500.0, 115.0, 111.0, 60.0, "unblocked"))[0]
+        n_here = n + slope * np.log(ref["air_flow_kg_per_h"] / fit["flow_ref_kg_per_h"])
+        assert sim == pytest.approx((298.15 / r["t_amb_k"]) ** n_here, rel=0.015)
+    q = point(2500.0, 115.0, 111.0, 60.0, "unblocked")
+    base = sensor.predict(q)[0]
     hot = sensor.predict(point(2500.0, 115.0, 111.0, 60.0, "unblocked", t_amb_k=328.15))[0]
-    assert hot == pytest.approx(base * (298.15 / 328.15) ** n, rel=1e-12)
+    n_q = float(np.clip(n + slope * np.log(base / sensor.temperature_flow_ref_kg_per_h), 0, 1))
+    assert hot == pytest.approx(base * (298.15 / 328.15) ** n_q, rel=1e-12)
+
+
+def test_inlet_temperature_dependence_in_the_published_band(sensor):
+    """Issue 16 item 6. At wide-open throttle the engine's exponent is within the band of the
+    √T rule and the power-correction standards (Heywood §2.12, §6.2: η_v ∝ √T, n ≈ 0.5;
+    DIN 70020 0.5, SAE J1349 0.5 on indicated power, ISO 1585 0.6; docs/physics.md §16):
+    0.4–0.8. At part load, within the band of ECU charge-temperature models (Mazda MZR OEM
+    blend n ≈ 0.77, rusEFI light-load defaults 0.22–0.27): 0.2–0.8. The shipped engine gave
+    0.23 at WOT and 0.12 at 2500 rpm part load before the air box was preset to ambient."""
+    per = {(p["rpm"], p["throttle_dia_cm"]): p["exponent"]
+           for p in sensor.report["temperature_fit"]["per_point_exponent"]}
+    assert 0.4 <= per[(4000.0, 4.2)] <= 0.8
+    assert 0.2 <= per[(2500.0, 1.6)] <= 0.8
+
+
+@pytest.mark.xfail(strict=True, reason="issue 16 item 6 not met yet: at 1500 rpm light load "
+                   "(53 kg/h) the fixed 320 K intake walls (an unsourced assumption) still pull "
+                   "the charge to wall temperature: n = 0.06, below the ECU light-load band")
+def test_light_load_temperature_dependence_in_the_published_band(sensor):
+    per = {(p["rpm"], p["throttle_dia_cm"]): p["exponent"]
+           for p in sensor.report["temperature_fit"]["per_point_exponent"]}
+    assert 0.2 <= per[(1500.0, 1.0)] <= 0.8
 
 
 def test_cli_predicts_with_the_bundled_sensor(capsys, tmp_path, monkeypatch):
@@ -166,3 +192,19 @@ def test_cli_predicts_with_the_bundled_sensor(capsys, tmp_path, monkeypatch):
     assert r["in_domain"] and r["sensor"].endswith("sensors/data/maf_sensor.json")
     ideal = 60e3 / (287.05 * 298.15) * load_engine().geometry.displacement_m3 * 2000 / 120 * 3600
     assert 0.5 * ideal < r["air_flow_kg_per_h"] < 1.0 * ideal  # η_sd between 0.5 and 1
+
+
+def test_gradient_with_the_flow_dependent_exponent(sensor):
+    """predict_gradient against central differences off the reference ambient, where n(ṁ₀)
+    moves with every input through ṁ₀."""
+    q = {"rpm": 2300.0, "icl_atdc": 118.0, "ecl_btdc": 105.0, "map_kpa": 55.0,
+         "cmv": "unblocked", "p_amb_kpa": 90.0, "t_amb_k": 280.0}
+    g = sensor.predict_gradient(q)[0]
+    for j, k in enumerate(("rpm", "icl_atdc", "ecl_btdc", "map_kpa", "cmv", "p_amb_kpa",
+                           "t_amb_k")):
+        if k == "cmv":
+            continue
+        h = 1e-4 * max(abs(q[k]), 1.0)
+        fd = (sensor.predict({**q, k: q[k] + h})[0] - sensor.predict({**q, k: q[k] - h})[0]) \
+            / (2 * h)
+        assert g[j] == pytest.approx(fd, rel=1e-5, abs=1e-9), k

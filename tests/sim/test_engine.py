@@ -266,3 +266,30 @@ def test_target_bmep_across_a_misfire_jump_is_an_error_not_another_load(monkeypa
     op = se.OperatingPoint(rpm=1000.0, bmep_kpa=50.0, spark_btdc=30.0)
     with pytest.raises(ValueError, match=r"^bmep_kpa: 50: not reached at 1000 rpm"):
         se._solve_bmep_fixed_spark(object(), op)
+
+
+def test_cold_start_presets_the_air_box_and_duct_to_ambient_temperature(engine):
+    """The inlet duct and the air box hold the intake's slowest thermal mode: a cold start
+    sets them to the ambient temperature at their pressure (so the energy density stays),
+    and at the network's own 298.15 K leaves them untouched, bit for bit."""
+    from enginecal.sim.operating_point import OperatingPoint
+
+    gas = engine.network.gas
+    r, cv = gas[0], gas[1]
+    duct = engine.network.pipe_cells(engine._duct)
+    for t_amb, t_expect in ((298.15, 298.15), (268.15, 268.15), (328.15, 328.15)):
+        st = engine._initial_state.copy()
+        q0, v0 = st.q[duct].copy(), np.array(st.vol[engine._airbox], dtype=float)
+        engine._preset_intake_pressure(st, OperatingPoint(rpm=2000.0, throttle_dia_cm=1.2,
+                                                          t_amb_k=t_amb))
+        m, u, _mb = (float(x) for x in st.vol[engine._airbox])
+        v = st.vol_v[engine._airbox]
+        assert u / (m * cv) == pytest.approx(t_expect, rel=1e-12)
+        assert m * r * (u / (m * cv)) / v == pytest.approx(v0[0] * r * v0[1] / (v0[0] * cv) / v,
+                                                           rel=1e-12)  # pressure kept
+        rho, e = st.q[duct, 0], st.q[duct, 2]
+        assert np.allclose(e / (rho * cv), t_expect, rtol=1e-12)
+        assert np.array_equal(e, q0[:, 2])
+        if t_amb == 298.15:
+            assert np.array_equal(st.q[duct], q0)
+            assert np.array_equal(np.array(st.vol[engine._airbox], dtype=float), v0)

@@ -153,6 +153,14 @@ class MafSensor(Estimator):
         network).
     temperature_exponent : float
         n of ``ṁ ∝ (T_ref/T_amb)^n``; 1 = ideal gas. :meth:`calibrate_temperature` measures it.
+        With ``temperature_exponent_slope`` it is n at ``temperature_flow_ref_kg_per_h``.
+    temperature_exponent_slope, temperature_flow_ref_kg_per_h : float
+        n varies with the air flow at the reference temperature, ṁ₀ [kg/h]:
+        n(ṁ₀) = n + slope · ln(ṁ₀ / flow_ref), held within [0, 1]. The intake walls heat a
+        small flow more (Depcik–Assanis Nu ∝ Re^0.75: NTU ∝ ṁ^−0.25), so the charge follows the
+        inlet temperature less at light load: on the default engine 0.12 at 53 kg/h, 0.32 at
+        121, 0.57 at 312 (docs/physics.md §16). 0 (default): one exponent, as sensors saved
+        before this option.
     p_ref_kpa, t_ref_k : float
         Reference ambient [kPa, K] of the reference network.
     t_amb_range_k : (float, float)
@@ -207,7 +215,8 @@ class MafSensor(Estimator):
     _fitted_attr = "reference_"
 
     def __init__(self, displacement_m3: float | None = None, *,
-                 temperature_exponent: float = 1.0, p_ref_kpa: float = P_REF_KPA,
+                 temperature_exponent: float = 1.0, temperature_exponent_slope: float = 0.0,
+                 temperature_flow_ref_kg_per_h: float = 100.0, p_ref_kpa: float = P_REF_KPA,
                  t_ref_k: float = T_REF_K,
                  t_amb_range_k: tuple[float, float] = (T_REF_K - _T_SPAN_K, T_REF_K + _T_SPAN_K),
                  seed: int = 0, holdout_fraction: float = 0.1,
@@ -216,6 +225,8 @@ class MafSensor(Estimator):
                  comp_start: int = 2, comp_gamma: float = 0.99, fired_only: bool = True):
         self.displacement_m3 = displacement_m3
         self.temperature_exponent = temperature_exponent
+        self.temperature_exponent_slope = temperature_exponent_slope
+        self.temperature_flow_ref_kg_per_h = temperature_flow_ref_kg_per_h
         self.p_ref_kpa = p_ref_kpa
         self.t_ref_k = t_ref_k
         self.t_amb_range_k = t_amb_range_k
@@ -441,10 +452,24 @@ class MafSensor(Estimator):
             comp_q = _features(rpm_, icl_, ecl_, map_, cmv_, pamb - self.p_ref_kpa)
             at_ref = np.abs(pamb - self.p_ref_kpa) <= _REF_TOL_KPA
             k = np.where(at_ref, 1.0, self.compensation_.predict(comp_q))
-        temp = (self.t_ref_k / tamb) ** self.temperature_exponent
+        n_exp, _dn = self._exponent(sim * k)
+        temp = (self.t_ref_k / tamb) ** n_exp
         ok = self._domain(rpm_, icl_, ecl_, map_, pamb, tamb, cmv_)
         return {"reference": m_ref, "similarity": sim, "compensation": k, "temperature": temp,
                 "air_flow_kg_per_h": sim * k * temp, "in_domain": ok}
+
+    def _exponent(self, flow_ref_kg_per_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """n at the reference-temperature air flow ṁ₀ [kg/h] and dn/d ln ṁ₀ (0 where n is
+        held at 0 or 1)."""
+        m0 = np.asarray(flow_ref_kg_per_h, dtype=float)
+        s = float(self.temperature_exponent_slope)
+        if s == 0.0:
+            return np.full_like(m0, float(self.temperature_exponent)), np.zeros_like(m0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            raw = self.temperature_exponent + s * np.log(
+                np.maximum(m0, 1e-9) / self.temperature_flow_ref_kg_per_h)
+        n = np.clip(raw, 0.0, 1.0)
+        return n, np.where((raw > 0.0) & (raw < 1.0), s, 0.0)
 
     def _domain(self, rpm_, icl_, ecl_, map_, pamb, tamb, cmv_) -> np.ndarray:
         with np.errstate(all="ignore"):
@@ -508,10 +533,13 @@ class MafSensor(Estimator):
             d_k[off, 2] = gk[off, 2]
             d_k[off, 3] = gk[off, 3]
             d_k[off, 5] = gk[off, 5]
-        n_exp = self.temperature_exponent
-        temp = (self.t_ref_k / tamb) ** n_exp
-        g = temp[:, None] * (d_sim * k[:, None] + sim[:, None] * d_k)
-        g[:, 6] = sim * k * (-n_exp * temp / tamb)
+        m0 = sim * k
+        n_exp, dn = self._exponent(m0)
+        lt = np.log(self.t_ref_k / tamb)
+        temp = np.exp(n_exp * lt)
+        # ṁ = ṁ₀ (T_ref/T)^n(ṁ₀): dṁ/dx = (T_ref/T)^n (1 + ln(T_ref/T) dn/d ln ṁ₀) dṁ₀/dx
+        g = (temp * (1.0 + lt * dn))[:, None] * (d_sim * k[:, None] + sim[:, None] * d_k)
+        g[:, 6] = m0 * (-n_exp * temp / tamb)
         g[:, 4] = 0.0  # cmv: a position switch
         return g
 
@@ -559,8 +587,10 @@ class MafSensor(Estimator):
         """Measure the temperature exponent on the engine (:func:`fit_temperature_exponent`),
         store it, its data and the measured temperature range in the sensor; returns the
         fit."""
-        fit = fit_temperature_exponent(spec, engine=engine)
+        fit = fit_temperature_exponent(spec, engine=engine,
+                                       flow_ref_kg_per_h=self.temperature_flow_ref_kg_per_h)
         self.temperature_exponent = fit["temperature_exponent"]
+        self.temperature_exponent_slope = fit["temperature_exponent_slope"]
         temps = [float(r["t_amb_k"]) for r in fit["per_point"]]
         self.t_amb_range_k = (min(temps), max(temps))
         self.report["temperature_fit"] = fit
@@ -648,7 +678,7 @@ def _physical(reason: str, rpm: float, p_amb_kpa: float) -> str:
 
 def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0, 4.2)),
                              t_amb_k=(T_REF_K - 30.0, T_REF_K, T_REF_K + 30.0),
-                             engine=None) -> dict:
+                             engine=None, flow_ref_kg_per_h: float = 100.0) -> dict:
     """Exponent n of ``ṁ ∝ MAP · (T_ref/T_amb)^n`` from the high-fidelity engine.
 
     At each (rpm, throttle diameter [cm]) the engine runs at the default cams and MBT-free
@@ -657,7 +687,12 @@ def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0
     MAP with temperature at a fixed throttle). Ideal gas without heat exchange gives n = 1;
     wall heat transfer in the runners and the hot residual lower it (Heywood, *Internal
     Combustion Engine Fundamentals*, §6.2: η_v ∝ √T_inlet, i.e. n ≈ 0.5).
-    Returns {"temperature_exponent", "per_point": [...]}.
+
+    Also fitted: n(ṁ₀) = n_ref + slope · ln(ṁ₀ / ``flow_ref_kg_per_h``) with ṁ₀ the point's
+    air flow at T_ref (least squares, linear in n_ref and slope); with one point the slope is
+    0. Returns {"temperature_exponent" (n_ref), "temperature_exponent_slope",
+    "temperature_exponent_single" (one n for all points), "per_point_exponent" (n per point
+    with its ṁ₀), "per_point": [...]}.
     """
     from enginecal.sim.engine import Engine, run_operating_point
     from enginecal.sim.operating_point import OperatingPoint
@@ -665,7 +700,7 @@ def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0
     if not any(abs(t - T_REF_K) < 1e-9 for t in t_amb_k):
         raise ValueError(f"t_amb_k: {list(t_amb_k)}: must include T_ref = {T_REF_K} K")
     eng = engine or Engine(spec)
-    pairs, rows = [], []
+    pairs, rows, lnm, per_point = [], [], [], []
     for rpm, thr in points:
         per_t = {}
         for t in t_amb_k:
@@ -676,11 +711,26 @@ def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0
             rows.append({"rpm": rpm, "throttle_dia_cm": thr, "t_amb_k": t,
                          "air_flow_kg_per_h": o["air_flow_kg_per_h"], "map_kpa": o["map_kpa"]})
         ref = next(v for t, v in per_t.items() if abs(t - T_REF_K) < 1e-9)
-        pairs += [(np.log(T_REF_K / t), np.log(v / ref)) for t, v in per_t.items()
-                  if abs(t - T_REF_K) >= 1e-9]
+        m0 = next(r["air_flow_kg_per_h"] for r in rows
+                  if r["rpm"] == rpm and r["throttle_dia_cm"] == thr
+                  and abs(r["t_amb_k"] - T_REF_K) < 1e-9)
+        mine = [(np.log(T_REF_K / t), np.log(v / ref)) for t, v in per_t.items()
+                if abs(t - T_REF_K) >= 1e-9]
+        pairs += mine
+        lnm += [np.log(m0 / flow_ref_kg_per_h)] * len(mine)
+        b = np.array(mine)
+        per_point.append({"rpm": rpm, "throttle_dia_cm": thr, "air_flow_ref_kg_per_h": m0,
+                          "exponent": float(np.sum(b[:, 0] * b[:, 1]) / np.sum(b[:, 0] ** 2))})
     a = np.array(pairs)
-    n = float(np.sum(a[:, 0] * a[:, 1]) / np.sum(a[:, 0] ** 2))
-    return {"temperature_exponent": n, "per_point": rows}
+    n_single = float(np.sum(a[:, 0] * a[:, 1]) / np.sum(a[:, 0] ** 2))
+    if len(points) > 1:
+        design = np.column_stack([a[:, 0], a[:, 0] * np.array(lnm)])
+        (n_ref, slope), *_ = np.linalg.lstsq(design, a[:, 1], rcond=None)
+    else:
+        n_ref, slope = n_single, 0.0
+    return {"temperature_exponent": float(n_ref), "temperature_exponent_slope": float(slope),
+            "temperature_exponent_single": n_single, "per_point_exponent": per_point,
+            "flow_ref_kg_per_h": float(flow_ref_kg_per_h), "per_point": rows}
 
 
 def reference_training_table(runs: dict, displacement_m3: float) -> tuple[dict, np.ndarray]:

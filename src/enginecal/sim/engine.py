@@ -237,6 +237,7 @@ class Engine:
                                         name="outlet")
         self.network, self._initial_state = b.build()
         self._plenum = plenum
+        self._airbox, self._duct, self._t_build_k = airbox, duct, t0
         self._downpipe = down
         net = self.network
         self._cmv_cell = net.end_cell(self._port_pipes[0], 0)
@@ -339,6 +340,22 @@ class Engine:
         for j in self._cyl_vols:
             m = p * state.vol_v[j] / (r_m * t_cyl)
             state.vol[j] = (m, m * cv_m * t_cyl, m * y)
+        # The inlet duct and the air box at the ambient temperature, their pressure kept (at
+        # rest and fixed pressure the energy density p/(γ−1) is unchanged; only the density
+        # scales). They hold the intake's slowest thermal mode: the 8 L air box turns its gas
+        # over in about 8 cycles at 1500 rpm, longer than the settling test waits, so started
+        # at the network's 298.15 K they carried it into every off-ambient run (at 268 K
+        # ambient the air box was still at 291 K when the run was declared settled) and the
+        # air flow's inlet-temperature exponent at fixed MAP came out 0.125 instead of ~0.3.
+        # At 298.15 K nothing changes, bit for bit (checked in tests/sim/test_engine.py).
+        if op.t_amb_k != self._t_build_k:
+            f = self._t_build_k / op.t_amb_k
+            sl = self.network.pipe_cells(self._duct)
+            state.q[sl, 0] *= f
+            state.q[sl, 1] *= f
+            state.q[sl, 3] *= f
+            m, u, mb = state.vol[self._airbox]
+            state.vol[self._airbox] = (m * f, u, mb * f)
 
     def _kernel_params(self, rpm: float, ivc720: float, evo720: float) -> np.ndarray:
         """Engine scalars of the numba kernel (``_engine_kernel.E_*``) at a speed [rev/min] and
