@@ -34,9 +34,9 @@ import numpy as np
 from enginecal.calibration.models import bundled_maps_path
 from enginecal.control.com_data import (
     collect_com_dataset,
-    collect_feedforward_plan,
     concat_runs,
     sensor_campaign_runs,
+    with_feedforward_plan,
 )
 from enginecal.control.com_fit import fit_com
 from enginecal.control.com_validate import validate_com
@@ -66,6 +66,7 @@ def main() -> None:
         return
     runs = DATA / "com_runs.parquet"
     t0 = time.perf_counter()
+
     def progress(i, n, row):
         if i % 20 == 0:
             print(f"  run {i + 1}/{n}  {time.perf_counter() - t0:.0f} s", flush=True)
@@ -91,12 +92,10 @@ def main() -> None:
     extra = sensor_campaign_runs((0.95 * min(rpm), 1.05 * max(rpm)))
     print(f"extra: {len(extra['rpm'])} reference-ambient runs of the sensor and calibration "
           "campaigns", flush=True)
-    if args.n_ff > 0 and 3 not in {int(p) for p in np.unique(cols["plan"])}:
-        # plan 3 needs a COM for its throttle: the one fitted to plans 0-2
-        first = fit_com(spec, cols, seed=args.seed, extra=extra)
-        ff = collect_feedforward_plan(spec, first, bundled_maps_path(), n=args.n_ff,
-                                      seed=args.seed, progress=progress)
-        cols = concat_runs([cols, {k: ff[k] for k in cols}])
+    with_ff = with_feedforward_plan(spec, cols, bundled_maps_path(), n=args.n_ff,
+                                    seed=args.seed, extra=extra, progress=progress)
+    if with_ff is not cols:
+        cols = with_ff
         write_table(runs, cols, metadata={**meta, "n_ff": str(args.n_ff)})
         print(f"data: {len(cols['rpm'])} runs with the feed-forward plan", flush=True)
     com = fit_com(spec, cols, seed=args.seed, extra=extra)

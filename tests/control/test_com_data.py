@@ -51,3 +51,29 @@ def test_concat_runs_keeps_a_part_s_own_plan_column():
     b = {"rpm": np.array([3.0])}
     c = concat_runs([a, b])
     assert c["plan"].tolist() == [0.0, 1.0, 1.0] and c["rpm"].tolist() == [1.0, 2.0, 3.0]
+
+
+def test_with_feedforward_plan_fits_first_then_adds_plan_3(monkeypatch):
+    from enginecal.control import com_data, com_fit
+
+    cols = {"rpm": np.array([1000.0, 2000.0]), "torque_nm": np.array([10.0, 20.0]),
+            "plan": np.array([0.0, 2.0])}
+    assert com_data.with_feedforward_plan(None, cols, "maps", n=0) is cols
+    calls = {}
+
+    def fake_fit(spec, c, seed=0, extra=None):
+        calls["fit"] = (len(c["rpm"]), seed, extra)
+        return "first COM"
+
+    def fake_collect(spec, com, maps, n=200, seed=0, progress=None):
+        calls["collect"] = (com, maps, n, seed)
+        return {"rpm": np.array([3000.0]), "torque_nm": np.array([30.0]),
+                "plan": np.array([3.0]), "ignored": np.array([1.0])}
+
+    monkeypatch.setattr(com_fit, "fit_com", fake_fit)
+    monkeypatch.setattr(com_data, "collect_feedforward_plan", fake_collect)
+    out = com_data.with_feedforward_plan("spec", cols, "maps", n=5, seed=2, extra={"x": 1})
+    assert calls == {"fit": (2, 2, {"x": 1}), "collect": ("first COM", "maps", 5, 2)}
+    assert out["rpm"].tolist() == [1000.0, 2000.0, 3000.0]
+    assert out["plan"].tolist() == [0.0, 2.0, 3.0] and "ignored" not in out
+    assert com_data.with_feedforward_plan("spec", out, "maps", n=5) is out  # already there

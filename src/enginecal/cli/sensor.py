@@ -49,8 +49,7 @@ def maf_build(
     engine: EngineOpt = None,
     seed: SeedOpt = 0,
     restarts: Annotated[int, typer.Option("--restarts")] = 5,
-    epochs: Annotated[int | None, typer.Option(
-        "--epochs", help="LM epochs per network [default: 300; 1000 with --cascade]")] = None,
+    epochs: Annotated[int, typer.Option("--epochs")] = 300,
     start: Annotated[int, typer.Option("--start", help="First hidden size (reference).")] = 4,
     max_hidden: Annotated[int, typer.Option("--max-hidden", help="Largest hidden size.")] = 30,
     temperature_exponent: Annotated[float | None, typer.Option(
@@ -239,7 +238,8 @@ def burn_build(
     out: Annotated[Path, typer.Option("--out")] = Path("work/burn_sensor.json"),
     seed: SeedOpt = 0,
     restarts: Annotated[int, typer.Option("--restarts")] = 5,
-    epochs: Annotated[int, typer.Option("--epochs")] = 300,
+    epochs: Annotated[int | None, typer.Option(
+        "--epochs", help="LM epochs per network [default: 300; 1000 with --cascade]")] = None,
     cascade: Annotated[bool, typer.Option(
         "--cascade", help="A residual-fraction committee feeding a committee of six burn "
         "networks (the bundled sensor; the runs need residual_fraction; docs/design.md "

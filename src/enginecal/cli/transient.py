@@ -274,12 +274,10 @@ def com_build(
         cols = read_table(data, "data")
     else:
         cols = collect_com_dataset(spec, n=n, n_dense=n_dense, n_fine=n_fine, seed=seed)
-        if maps is not None and n_ff > 0:
-            from enginecal.control.com_data import collect_feedforward_plan, concat_runs
+        if maps is not None:
+            from enginecal.control.com_data import with_feedforward_plan
 
-            ff = collect_feedforward_plan(spec, fit_com(spec, cols, seed=seed), maps, n=n_ff,
-                                          seed=seed)
-            cols = concat_runs([cols, {k: ff[k] for k in cols}])
+            cols = with_feedforward_plan(spec, cols, maps, n=n_ff, seed=seed)
         if save_data is not None:
             write_table(save_data, cols, "save-data")
     com = fit_com(spec, cols, seed=seed)

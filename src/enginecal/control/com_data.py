@@ -16,7 +16,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 __all__ = ["COM_DENSE_RANGES", "COM_PLAN_RANGES", "collect_com_data", "collect_com_dataset",
-           "collect_feedforward_plan", "com_plan", "concat_runs", "feedforward_plan"]
+           "collect_feedforward_plan", "com_plan", "concat_runs", "feedforward_plan",
+           "with_feedforward_plan"]
 
 COM_PLAN_RANGES: dict[str, tuple[float, float]] = {
     "rpm": (1000.0, 4000.0),
@@ -112,6 +113,22 @@ def collect_feedforward_plan(spec, com, maps, n: int = 200, seed: int = 0,
                             points=feedforward_plan(com, maps, n=n, seed=seed))
     cols["plan"] = np.full(len(cols["rpm"]), 3.0)
     return cols
+
+
+def with_feedforward_plan(spec, cols: dict, maps, n: int = 200, seed: int = 0,
+                          extra: dict | None = None,
+                          progress: Callable[[int, int, dict], None] | None = None) -> dict:
+    """``cols`` (plans 0–2) with plan 3 added: a COM fitted to ``cols`` (and ``extra``, as
+    :func:`enginecal.control.com_fit.fit_com` takes it) sets the throttle of
+    :func:`collect_feedforward_plan`'s points. ``cols`` is returned as it is when ``n`` is 0
+    or it already holds plan 3."""
+    from enginecal.control.com_fit import fit_com
+
+    if n <= 0 or np.any(np.asarray(cols["plan"]) == 3):
+        return cols
+    first = fit_com(spec, cols, seed=seed, extra=extra)
+    ff = collect_feedforward_plan(spec, first, maps, n=n, seed=seed, progress=progress)
+    return concat_runs([cols, {k: ff[k] for k in cols}])
 
 
 def collect_com_data(spec, n: int = 240, seed: int = 0, tolerance: float = 0.002,

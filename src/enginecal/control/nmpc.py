@@ -712,6 +712,9 @@ def _to_dual(typingctx, a):
     return signature(_dual, a), codegen
 
 
+# Names for the compiled code only: numba's @overload below gives each its implementation for
+# duals and for reals (the dual-number arithmetic of the forward-mode Jacobians). Their Python
+# bodies are never run; calling one outside numba is an error on purpose.
 def _value(a):
     """The value of a dual, or a real itself (compiled only)."""
     raise NotImplementedError

@@ -565,9 +565,8 @@ def run_com(ctx: StageContext) -> StageOutput:
     from enginecal.control.com import load_com
     from enginecal.control.com_data import (
         collect_com_dataset,
-        collect_feedforward_plan,
-        concat_runs,
         sensor_campaign_runs,
+        with_feedforward_plan,
     )
     from enginecal.control.com_fit import fit_com
     from enginecal.control.com_validate import validate_com
@@ -597,12 +596,10 @@ def run_com(ctx: StageContext) -> StageOutput:
         extra = sensor_campaign_runs(
             (0.95 * min(rpm), 1.05 * max(rpm)),
             paths=[str(ctx.path_of("campaigns", n)) for n in BUNDLED_CAMPAIGNS])
-        if cfg.n_ff > 0 and not np.any(np.asarray(cols["plan"]) == 3):
-            # the feed-forward plan needs a COM for its throttle: the one of plans 0-2
-            first = fit_com(ctx.spec, cols, seed=cfg.seed, extra=extra)
-            ff = collect_feedforward_plan(ctx.spec, first, ctx.path_of("maps", "maps"),
-                                          n=cfg.n_ff, seed=cfg.seed)
-            cols = concat_runs([cols, {k: ff[k] for k in cols}])
+        with_ff = with_feedforward_plan(ctx.spec, cols, ctx.path_of("maps", "maps"),
+                                        n=cfg.n_ff, seed=cfg.seed, extra=extra)
+        if with_ff is not cols:
+            cols = with_ff
             write_table(runs_file, cols, "out")
         com = fit_com(ctx.spec, cols, seed=cfg.seed, extra=extra)
         com.save(d / "com.json")

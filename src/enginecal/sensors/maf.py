@@ -158,8 +158,8 @@ class MafSensor(Estimator):
         n varies with the air flow at the reference temperature, ṁ₀ [kg/h]:
         n(ṁ₀) = n + slope · ln(ṁ₀ / flow_ref), held within [0, 1]. The intake walls heat a
         small flow more (Depcik–Assanis Nu ∝ Re^0.75: NTU ∝ ṁ^−0.25), so the charge follows the
-        inlet temperature less at light load: on the default engine 0.12 at 53 kg/h, 0.32 at
-        121, 0.57 at 312 (docs/physics.md §16). 0 (default): one exponent, as sensors saved
+        inlet temperature less at light load: on the default engine 0.06 at 53 kg/h, 0.33 at
+        121, 0.54 at 312 (docs/physics.md §16). 0 (default): one exponent, as sensors saved
         before this option.
     p_ref_kpa, t_ref_k : float
         Reference ambient [kPa, K] of the reference network.
@@ -465,9 +465,8 @@ class MafSensor(Estimator):
         s = float(self.temperature_exponent_slope)
         if s == 0.0:
             return np.full_like(m0, float(self.temperature_exponent)), np.zeros_like(m0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            raw = self.temperature_exponent + s * np.log(
-                np.maximum(m0, 1e-9) / self.temperature_flow_ref_kg_per_h)
+        raw = self.temperature_exponent + s * np.log(
+            np.maximum(m0, 1e-9) / self.temperature_flow_ref_kg_per_h)
         n = np.clip(raw, 0.0, 1.0)
         return n, np.where((raw > 0.0) & (raw < 1.0), s, 0.0)
 
@@ -700,6 +699,10 @@ def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0
     if not any(abs(t - T_REF_K) < 1e-9 for t in t_amb_k):
         raise ValueError(f"t_amb_k: {list(t_amb_k)}: must include T_ref = {T_REF_K} K")
     eng = engine or Engine(spec)
+
+    def through_origin(xy: np.ndarray) -> float:  # least-squares n of ln ratio = n · ln(T_ref/T)
+        return float(np.sum(xy[:, 0] * xy[:, 1]) / np.sum(xy[:, 0] ** 2))
+
     pairs, rows, lnm, per_point = [], [], [], []
     for rpm, thr in points:
         per_t = {}
@@ -707,22 +710,18 @@ def fit_temperature_exponent(spec, points=((1500.0, 1.0), (2500.0, 1.6), (4000.0
             op = OperatingPoint(rpm=float(rpm), throttle_dia_cm=float(thr), spark_btdc=25.0,
                                 t_amb_k=float(t))
             o = run_operating_point(eng, op.check_against(spec)).outputs
-            per_t[float(t)] = o["air_flow_kg_per_h"] / o["map_kpa"]
+            per_t[float(t)] = (o["air_flow_kg_per_h"], o["map_kpa"])
             rows.append({"rpm": rpm, "throttle_dia_cm": thr, "t_amb_k": t,
                          "air_flow_kg_per_h": o["air_flow_kg_per_h"], "map_kpa": o["map_kpa"]})
-        ref = next(v for t, v in per_t.items() if abs(t - T_REF_K) < 1e-9)
-        m0 = next(r["air_flow_kg_per_h"] for r in rows
-                  if r["rpm"] == rpm and r["throttle_dia_cm"] == thr
-                  and abs(r["t_amb_k"] - T_REF_K) < 1e-9)
-        mine = [(np.log(T_REF_K / t), np.log(v / ref)) for t, v in per_t.items()
-                if abs(t - T_REF_K) >= 1e-9]
-        pairs += mine
+        m0, map0 = next(v for t, v in per_t.items() if abs(t - T_REF_K) < 1e-9)
+        mine = np.array([(np.log(T_REF_K / t), np.log((m / p) / (m0 / map0)))
+                         for t, (m, p) in per_t.items() if abs(t - T_REF_K) >= 1e-9])
+        pairs.append(mine)
         lnm += [np.log(m0 / flow_ref_kg_per_h)] * len(mine)
-        b = np.array(mine)
         per_point.append({"rpm": rpm, "throttle_dia_cm": thr, "air_flow_ref_kg_per_h": m0,
-                          "exponent": float(np.sum(b[:, 0] * b[:, 1]) / np.sum(b[:, 0] ** 2))})
-    a = np.array(pairs)
-    n_single = float(np.sum(a[:, 0] * a[:, 1]) / np.sum(a[:, 0] ** 2))
+                          "exponent": through_origin(mine)})
+    a = np.concatenate(pairs)
+    n_single = through_origin(a)
     if len(points) > 1:
         design = np.column_stack([a[:, 0], a[:, 0] * np.array(lnm)])
         (n_ref, slope), *_ = np.linalg.lstsq(design, a[:, 1], rcond=None)

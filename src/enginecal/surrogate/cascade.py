@@ -239,6 +239,7 @@ class CascadeEnsemble(Estimator):
         transforms = dict(self.feature_transforms or {})
         nets: dict[str, MLPSurrogate] = {}
         rows: dict[str, np.ndarray] = {}
+        epochs = self.max_epochs if self.feature_max_epochs is None else self.feature_max_epochs
         for j, f in enumerate(self.features):
             v = np.asarray(cols[f], dtype=float)
             ok = np.isfinite(v) & ((v > 0) if transforms.get(f) == "log" else True)
@@ -250,8 +251,6 @@ class CascadeEnsemble(Estimator):
             # its rows can fit (as the search stops growing), not an error
             while n_parameters(len(inputs), h1, h2) > int(ok.sum()) and max(h1, h2) > 1:
                 h1, h2 = max(h1 - 1, 1), max(h2 - 1, 1)
-            epochs = self.max_epochs if self.feature_max_epochs is None else \
-                self.feature_max_epochs
             group = [MLPSurrogate((h1, h2), n_restarts=1, max_epochs=epochs,
                                   seed=self.seed * 1000 + 11 + j + 50 * k,
                                   output_transform=transforms.get(f, "identity")

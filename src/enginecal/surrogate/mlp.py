@@ -525,8 +525,8 @@ def committee_network(members: Sequence[MLPSurrogate], X=None, y=None) -> MLPSur
     output weights and bias divided by K. The mean is taken in the learned quantity
     (ln y for a log output, as a log committee averages ln y), so the result is exact to
     rounding, and everything downstream of one network (gradients, the compiled kernels,
-    save/load, ONNX) takes it unchanged. Checked in tests/surrogate/test_mlp.py against the
-    members' mean.
+    save/load, ONNX) takes it unchanged. Checked in tests/surrogate/test_cascade.py against
+    the members' mean and their gradients.
 
     The price is the dense second layer: (Σh₂ × Σh₁) weights where the members hold
     K·h₂·h₁, i.e. K times the multiplications of that layer.
@@ -579,7 +579,7 @@ def committee_network(members: Sequence[MLPSurrogate], X=None, y=None) -> MLPSur
     c.fit_seconds_ = float(sum(m.fit_seconds_ for m in ms))
     c._vg = None
     if X is not None:
-        yv = np.asarray(y if not isinstance(y, str) else np.asarray(X[y]), dtype=float)
+        yv = np.asarray(X[y] if isinstance(y, str) else y, dtype=float)
         c.train_rmse_ = float(np.sqrt(np.mean((c.predict(X) - yv) ** 2)))
     else:
         c.train_rmse_ = float(np.mean([m.train_rmse_ for m in ms]))
