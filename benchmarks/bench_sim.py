@@ -8,7 +8,15 @@ warm starts sees). The BMEP points are first solved for their throttle diameter 
 not timed), then timed at that diameter. Target: median ≤ 0.5 s per converged point on one core,
 peak memory ≤ 500 MB.
 
-    python benchmarks/bench_sim.py [--repeat 3] [--json]
+``--accuracy`` adds the convergence error of a settled point (issue 16: "the converged outputs
+stay within 0.5 % of today's" needs to know how far today's are from the periodic state): each
+point is also run to a relative change of 2e-5 per cycle (up to 150 cycles, from the
+inlet-temperature preset start; the periodic state does not depend on the start), and the
+BMEP, η_v and MAP of the settled point are compared with it, for the default cold start
+(inlet duct and air box at ambient) and for ``SimulationOptions(preset_inlet_temperature=True)``
+(docs/physics.md §16.4), with the cycles and CPU time of each. ~1 min more.
+
+    python benchmarks/bench_sim.py [--repeat 3] [--json] [--accuracy]
 """
 
 from __future__ import annotations
@@ -20,7 +28,7 @@ import statistics
 import time
 
 from enginecal.engines.spec import load_engine
-from enginecal.sim.engine import Engine, run_operating_point
+from enginecal.sim.engine import Engine, SimulationOptions, run_operating_point
 from enginecal.sim.operating_point import OperatingPoint
 
 POINTS = (
@@ -35,6 +43,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--accuracy", action="store_true",
+                    help="also the settled points' error against the periodic state")
     args = ap.parse_args()
 
     spec = load_engine()
@@ -85,6 +95,8 @@ def main() -> None:
         "peak_memory_mb": peak_mb,
         "points": rows,
     }
+    if args.accuracy:
+        summary["accuracy"] = accuracy(spec, rows)
     if args.json:
         print(json.dumps(summary, indent=2))
         return
@@ -98,6 +110,48 @@ def main() -> None:
               f"{r['bmep_kpa']:9.1f} {r['vol_eff']:6.3f} {r['converged']}")
     print(f"median per converged point (cold start): {overall:.3f} s (target <= 0.5 s); "
           f"peak memory {peak_mb:.0f} MB (target <= 500 MB)")
+    if args.accuracy:
+        print_accuracy(summary["accuracy"])
+
+
+ACC_KEYS = ("bmep_kpa", "vol_eff", "map_kpa")
+STARTS = {"ambient (default)": {}, "preset": {"preset_inlet_temperature": True}}
+
+
+def accuracy(spec, rows) -> list[dict]:
+    """Settled points of both cold starts against the periodic state (CPU time)."""
+    ref_eng = Engine(spec, options=SimulationOptions(preset_inlet_temperature=True,
+                                                     tolerance=2e-5, max_cycles=150))
+    engines = {k: Engine(spec, options=SimulationOptions(**kw)) for k, kw in STARTS.items()}
+    out = []
+    for r, (name, kw) in zip(rows, POINTS, strict=True):
+        op = OperatingPoint(**{**kw, "bmep_kpa": None, "throttle_dia_cm": r["throttle_dia_cm"]})
+        ref = ref_eng.simulate(op).outputs
+        row = {"point": name, "reference_cycles": ref["cycles"],
+               "reference_converged": bool(ref["converged"])}
+        for start, eng in engines.items():
+            t0 = time.process_time()
+            o = eng.simulate(op).outputs
+            row[start] = {"cpu_s": time.process_time() - t0, "cycles": o["cycles"],
+                          **{f"{k}_err_pct": 100.0 * (o[k] / ref[k] - 1.0) for k in ACC_KEYS}}
+        out.append(row)
+    return out
+
+
+def print_accuracy(acc: list[dict]) -> None:
+    print("settled point against the periodic state (run to 2e-5 per cycle), error [%]:")
+    print(f"{'point':22s} {'ref cyc':>7s}  " + "  ".join(
+        f"{s:>32s}" for s in STARTS))
+    print(f"{'':22s} {'':7s}  " + "  ".join(
+        f"{'cyc':>4s} {'CPU s':>6s} {'BMEP':>6s} {'eta_v':>6s} {'MAP':>6s}" for _ in STARTS))
+    for r in acc:
+        cells = []
+        for s in STARTS:
+            x = r[s]
+            cells.append(f"{x['cycles']:4d} {x['cpu_s']:6.3f} {x['bmep_kpa_err_pct']:+6.2f} "
+                         f"{x['vol_eff_err_pct']:+6.2f} {x['map_kpa_err_pct']:+6.2f}")
+        print(f"{r['point']:22s} {r['reference_cycles']:7d}  " + "  ".join(
+            f"{c:>32s}" for c in cells))
 
 
 if __name__ == "__main__":

@@ -293,3 +293,34 @@ def test_cold_start_presets_the_air_box_and_duct_to_ambient_temperature(engine):
         if t_amb == 298.15:
             assert np.array_equal(st.q[duct], q0)
             assert np.array_equal(np.array(st.vol[engine._airbox], dtype=float), v0)
+
+
+def test_inlet_temperature_preset_starts_the_air_box_at_its_periodic_temperature(spec):
+    """``preset_inlet_temperature``: the air box starts at the heated duct's outlet
+    temperature for the estimated flow, i.e. at its periodic temperature, so a point settled
+    by the usual test is no longer biased by the box's slow warm-up (docs/physics.md §16.4).
+
+    Judged against 25 cycles from the preset start (the periodic state; from either start
+    the box tends to the same temperature). From ambient the box is still > 2 K short when
+    the point counts as settled and BMEP > 1 % high; preset, within 0.5 K and 0.5 %."""
+    from enginecal.sim.engine import SimulationOptions
+    from enginecal.sim.gasdyn import _r_cv
+
+    op = OperatingPoint(rpm=2000.0, throttle_dia_cm=0.955, spark_btdc=30.0)
+
+    def run(**kw):
+        eng = Engine(spec, options=SimulationOptions(**kw))
+        sol = eng.simulate(op)
+        m, u, mb = sol.warm_start["network"]["vol"][eng._airbox]
+        _r, cv = _r_cv(eng.network.gas, mb / m)
+        return u / (m * cv), sol.outputs
+
+    t_ref, o_ref = run(preset_inlet_temperature=True, tolerance=1e-12, max_cycles=25)
+    t_pre, o_pre = run(preset_inlet_temperature=True)
+    t_amb, o_amb = run()
+    assert o_pre["converged"] and o_amb["converged"]
+    assert 300.0 < t_ref < 320.0  # heated by the 320 K duct wall
+    assert abs(t_pre - t_ref) < 0.5
+    assert o_pre["bmep_kpa"] == pytest.approx(o_ref["bmep_kpa"], rel=5e-3)
+    assert t_ref - t_amb > 2.0
+    assert o_amb["bmep_kpa"] > 1.01 * o_ref["bmep_kpa"]

@@ -168,6 +168,33 @@ def test_heated_pipe_steady_energy_balance(heat, kind):
     assert e_gain == pytest.approx(q_wall, rel=1e-5)
 
 
+def test_steady_heated_pipe_temperature_matches_the_kernel():
+    """The exponential approach T_w − (T_w − T_in) e^(−x/λ) of the intake wall-heat law
+    against the finite-volume kernel's steady state (the inlet-duct preset of a cold start).
+
+    The kernel's gas cools by expansion along the pipe (friction pressure drop), which the
+    closed form leaves out: compared on the temperature rise, within 3 % of it."""
+    d, t_wall = 0.03, 350.0
+    net, st, k = _steady_pipe(d, 1.02e5, 1e5, length=0.6, n=30, t_wall=t_wall, heat="intake",
+                              t_end=0.3)
+    w = G.pipe_primitives(net, st, k)
+    t, rho, u = w["t_k"], w["rho_kg_per_m3"], w["u_m_per_s"]
+    mdot = float(st.bc_mdot[0])
+    dx = net.pipe_dx_m[k]
+    x = (np.arange(t.size) + 0.5) * dx
+    assert mdot > 0.0 and np.all(u > 0.0)
+    # the reservoir's flow enters at its stagnation temperature; the first cell is the inlet
+    t_pred = G.steady_heated_pipe_temperature_k(x - x[0], mdot, float(t[0]), t_wall, d)
+    rise = t[-1] - t[0]
+    assert rise > 5.0
+    assert np.max(np.abs(t_pred - t)) < 0.03 * rise
+    # scalar in, scalar out; no flow or no heat: the inlet temperature
+    assert isinstance(G.steady_heated_pipe_temperature_k(0.3, mdot, 300.0, t_wall, d), float)
+    assert G.steady_heated_pipe_temperature_k(0.3, 0.0, 300.0, t_wall, d) == 300.0
+    assert G.steady_heated_pipe_temperature_k(0.3, mdot, 300.0, t_wall, d, 0.0) == 300.0
+    assert float(np.mean(rho * u)) * 0.25 * math.pi * d * d == pytest.approx(mdot, rel=1e-3)
+
+
 # ---------------------------------------------------------------- blocked joint (orifice)
 def _nozzle(cda, p0, t0, p_down, g=G_AIR, r=R_AIR):
     """Compressible orifice flow from the Mach number at the throat (independent form)."""

@@ -58,6 +58,12 @@ class SimulationOptions:
     min_cycles: int = 3
     max_cycles: int = 25
     step_deg: float = 0.2  # closed-cycle RK4 step [deg CA]
+    preset_inlet_temperature: bool = False
+    """Cold start with the inlet duct and air box at their steady heated temperatures
+    (`Engine._preset_inlet_temperatures`) instead of ambient. Off: the start the bundled data
+    were made with. On, the air box's slow thermal mode no longer biases a settled point
+    (docs/physics.md §16.4: BMEP 0.5–1.9 % high at part load from ambient, 0.02–0.27 % at most
+    points preset); the default follows the bundled data's rebuild (issue 16 item 6)."""
 
 
 @dataclass
@@ -294,7 +300,10 @@ class Engine:
         state.bc_y_amb[self._c_inlet] = 0.0
         state.bc_y_amb[self._c_outlet] = 1.0
 
-    def estimate_map_pa(self, op: OperatingPoint, vol_eff: float = 0.7) -> float:
+    COLD_START_VOL_EFF = 0.7
+    """η_v assumed by the cold start's MAP estimate (`estimate_map_pa`) [-]."""
+
+    def estimate_map_pa(self, op: OperatingPoint, vol_eff: float = COLD_START_VOL_EFF) -> float:
         """Steady manifold pressure [Pa] where the throttle flow equals the engine's demand.
 
         Throttle: compressible orifice from ambient stagnation; engine: η_v ρ_MAP V_d N/2 with
@@ -320,11 +329,18 @@ class Engine:
         return float(brentq(balance, lo, p_amb * 0.999, xtol=10.0))
 
     def _preset_intake_pressure(self, state: NetworkState, op: OperatingPoint) -> None:
-        """Cold start: plenum, runners, ports and open cylinders at the estimated MAP."""
+        """Cold start: plenum, runners, ports and open cylinders at the estimated MAP.
+
+        The inlet duct and the air box: at ambient temperature, or with
+        ``SimulationOptions.preset_inlet_temperature`` at their steady heated temperatures
+        (`_preset_inlet_temperatures`), and the plenum, runners and ports then at the air
+        box's.
+        """
         p = self.estimate_map_pa(op)
         gas = self.network.gas
         r, cv = gas[0], gas[1]
-        t = op.t_amb_k
+        preset = self.options.preset_inlet_temperature
+        t = self._preset_inlet_temperatures(state, op, p) if preset else op.t_amb_k
         rho = p / (r * t)
         for name in ("runner", "port"):
             for c in range(self.spec.geometry.n_cylinders):
@@ -340,6 +356,8 @@ class Engine:
         for j in self._cyl_vols:
             m = p * state.vol_v[j] / (r_m * t_cyl)
             state.vol[j] = (m, m * cv_m * t_cyl, m * y)
+        if preset:
+            return
         # The inlet duct and the air box at the ambient temperature, their pressure kept (at
         # rest and fixed pressure the energy density p/(γ−1) is unchanged; only the density
         # scales). They hold the intake's slowest thermal mode: the 8 L air box turns its gas
@@ -356,6 +374,47 @@ class Engine:
             state.q[sl, 3] *= f
             m, u, mb = state.vol[self._airbox]
             state.vol[self._airbox] = (m * f, u, mb * f)
+
+    def _preset_inlet_temperatures(self, state: NetworkState, op: OperatingPoint,
+                                   map_pa: float) -> float:
+        """Inlet duct and air box at their steady temperatures; returns the air box's [K].
+
+        They hold the intake's slowest thermal mode: the 8 L air box turns its gas over in
+        about 8 cycles at 1500 rpm (~14 at 2000 rpm and 200 kPa BMEP), longer than the settling
+        test waits. Started at ambient, the air box was still ~4 K below its periodic ~303 K
+        when a 2000 rpm part-load point was declared settled, its BMEP 1.9 % high (docs/
+        physics.md §16.4). Here the duct
+        cells get the steady heated-pipe profile of the flow that `estimate_map_pa` implies
+        (the kernel's own wall-heat law; λ ∝ ṁ^0.25, so a 10 % flow error moves the
+        temperature rise by ~2.5 %) and the air box the duct's outlet temperature. Pressures
+        are kept: at rest and fixed pressure the energy density p/(γ−1) is unchanged, only
+        the density follows 1/T.
+        """
+        from enginecal.sim.gasdyn import steady_heated_pipe_temperature_k
+
+        net = self.network
+        gas = net.gas
+        r, cv = gas[0], gas[1]
+        it = self.spec.intake
+        mdot = (self.COLD_START_VOL_EFF * self.spec.geometry.displacement_m3 * op.rpm / 120.0
+                * map_pa / (r * op.t_amb_k))
+        sl = net.pipe_cells(self._duct)
+        n = sl.stop - sl.start
+        dx = it.inlet_duct_length_m / n
+        x = (np.arange(n) + 0.5) * dx
+        kw = dict(mdot_kg_per_s=mdot, t_in_k=op.t_amb_k, t_wall_k=it.wall_temperature_k,
+                  diameter_m=it.inlet_duct_diameter_m,
+                  heat_mult=float(net.pipe_heat_mult[self._duct]))
+        t_cells = steady_heated_pipe_temperature_k(x, **kw)
+        t_box = steady_heated_pipe_temperature_k(it.inlet_duct_length_m, **kw)
+        rho_new = state.q[sl, 2] / (cv * t_cells)  # at rest: E = ρ c_v T
+        state.q[sl, 3] *= rho_new / state.q[sl, 0]
+        state.q[sl, 0] = rho_new
+        state.q[sl, 1] = 0.0
+        m, u, mb = state.vol[self._airbox]
+        m_new = u / (cv * t_box)
+        state.vol[self._airbox] = (m_new, u, mb * m_new / m)
+        return t_box
 
     def _kernel_params(self, rpm: float, ivc720: float, evo720: float) -> np.ndarray:
         """Engine scalars of the numba kernel (``_engine_kernel.E_*``) at a speed [rev/min] and

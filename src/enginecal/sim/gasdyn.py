@@ -346,6 +346,31 @@ def pipe_nusselt(kind, re, mu_ratio):
     return _nusselt(kind, re, math.log(re), math.log(mu_ratio))
 
 
+def steady_heated_pipe_temperature_k(x_m, mdot_kg_per_s: float, t_in_k: float, t_wall_k: float,
+                                     diameter_m: float, heat_mult: float = 1.0):
+    """Gas temperature [K] at x_m [m] along a pipe in steady flow with HEAT_INTAKE wall heat.
+
+    The steady energy balance of the kernel's wall-heat source (`_update_cells`: per unit
+    volume (4/Pr)·hm·Nu·μ·c_p·(T_w − T)/D², Nu = 0.0694 Re^0.75, Re = 4ṁ/(πDμ)) with the
+    convection ṁ c_p dT/dx gives the exponential approach T(x) = T_w − (T_w − T_in)·e^(−x/λ),
+    λ = Pr·ṁ / (π·hm·Nu·μ) [m] (c_p cancels; μ and Nu are taken at T_in, which moves λ by
+    < 1 % for a 20 K rise). Kinetic energy and friction heating are left out (Mach < 0.1 in an
+    inlet duct). mdot_kg_per_s ≤ 0 returns t_in_k.
+
+    Checked against the finite-volume kernel (a heated pipe between two reservoirs run to its
+    steady state, tests/sim/test_gasdyn.py).
+    """
+    x = np.asarray(x_m, dtype=float)
+    if mdot_kg_per_s <= 0.0 or heat_mult <= 0.0:
+        return np.full_like(x, t_in_k) if x.ndim else float(t_in_k)
+    mu = _mu_sutherland(float(t_in_k))
+    re = 4.0 * mdot_kg_per_s / (math.pi * diameter_m * mu)
+    nu = pipe_nusselt(HEAT_INTAKE, re, 1.0)
+    lam = PRANDTL * mdot_kg_per_s / (math.pi * heat_mult * nu * mu)
+    t = t_wall_k - (t_wall_k - t_in_k) * np.exp(-x / lam)
+    return t if x.ndim else float(t)
+
+
 @njit(cache=True)
 def hllc_flux(rl, ul, pl, yl, rr, ur, pr, yr, gas, out):
     """HLLC flux per unit area of the two-component Euler equations, written into out[0:4].
