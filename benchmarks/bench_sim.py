@@ -108,7 +108,8 @@ def main() -> None:
         print(f"{r['point']:22s} {r['throttle_dia_cm']:8.3f} {r['median_s']:7.3f} "
               f"{r['cycles']:6d} {r['median_warm_s']:7.3f} {r['cycles_warm']:6d} "
               f"{r['bmep_kpa']:9.1f} {r['vol_eff']:6.3f} {r['converged']}")
-    print(f"median per converged point (cold start): {overall:.3f} s (target <= 0.5 s); "
+    print(f"median per converged point (cold start): {overall:.3f} s (targets: <= 0.5 s, "
+          f"issue 11; <= 0.2 s and >= 2.5x the code of 2026-12, issue 16); "
           f"peak memory {peak_mb:.0f} MB (target <= 500 MB)")
     if args.accuracy:
         print_accuracy(summary["accuracy"])
