@@ -318,7 +318,7 @@ class Engine:
         p_amb, t_amb = op.p_amb_kpa * 1e3, op.t_amb_k
         d = op.throttle_dia_cm * 1e-2
         cda = self.spec.intake.throttle_cd * 0.25 * math.pi * d * d
-        demand = vol_eff * self.spec.geometry.displacement_m3 * op.rpm / 120.0 / (r * t_amb)
+        demand = self._demand_kg_per_s_per_pa(op, vol_eff)
 
         def balance(p: float) -> float:
             return orifice_mass_flow_kg_per_s(cda, p_amb, t_amb, p, gamma, r) - demand * p
@@ -327,6 +327,12 @@ class Engine:
         if balance(p_amb * 0.999) >= 0.0:
             return p_amb
         return float(brentq(balance, lo, p_amb * 0.999, xtol=10.0))
+
+    def _demand_kg_per_s_per_pa(self, op: OperatingPoint, vol_eff: float) -> float:
+        """The engine's fresh-mixture flow per pascal of MAP at η_v = ``vol_eff`` and ambient
+        temperature, η_v V_d N/2 / (R T_amb) [kg/(s Pa)]."""
+        r = self.network.gas[0]
+        return vol_eff * self.spec.geometry.displacement_m3 * op.rpm / 120.0 / (r * op.t_amb_k)
 
     def _preset_intake_pressure(self, state: NetworkState, op: OperatingPoint) -> None:
         """Cold start: plenum, runners, ports and open cylinders at the estimated MAP.
@@ -382,31 +388,25 @@ class Engine:
         They hold the intake's slowest thermal mode: the 8 L air box turns its gas over in
         about 8 cycles at 1500 rpm (~14 at 2000 rpm and 200 kPa BMEP), longer than the settling
         test waits. Started at ambient, the air box was still ~4 K below its periodic ~303 K
-        when a 2000 rpm part-load point was declared settled, its BMEP 1.9 % high (docs/
-        physics.md §16.4). Here the duct
-        cells get the steady heated-pipe profile of the flow that `estimate_map_pa` implies
-        (the kernel's own wall-heat law; λ ∝ ṁ^0.25, so a 10 % flow error moves the
-        temperature rise by ~2.5 %) and the air box the duct's outlet temperature. Pressures
-        are kept: at rest and fixed pressure the energy density p/(γ−1) is unchanged, only
-        the density follows 1/T.
+        when a 2000 rpm part-load point was declared settled, its BMEP 1.9 % high
+        (docs/physics.md §16.4). Here the duct cells get the steady heated-pipe profile of the
+        flow that `estimate_map_pa` implies (the kernel's own wall-heat law; λ ∝ ṁ^0.25, so a
+        10 % flow error moves the temperature rise by ~2.5 %) and the air box the duct's
+        outlet temperature. Pressures are kept: at rest and fixed pressure the energy density
+        p/(γ−1) is unchanged, only the density follows 1/T.
         """
         from enginecal.sim.gasdyn import steady_heated_pipe_temperature_k
 
         net = self.network
-        gas = net.gas
-        r, cv = gas[0], gas[1]
+        cv = net.gas[1]
         it = self.spec.intake
-        mdot = (self.COLD_START_VOL_EFF * self.spec.geometry.displacement_m3 * op.rpm / 120.0
-                * map_pa / (r * op.t_amb_k))
+        mdot = self._demand_kg_per_s_per_pa(op, self.COLD_START_VOL_EFF) * map_pa
         sl = net.pipe_cells(self._duct)
-        n = sl.stop - sl.start
-        dx = it.inlet_duct_length_m / n
-        x = (np.arange(n) + 0.5) * dx
-        kw = dict(mdot_kg_per_s=mdot, t_in_k=op.t_amb_k, t_wall_k=it.wall_temperature_k,
-                  diameter_m=it.inlet_duct_diameter_m,
-                  heat_mult=float(net.pipe_heat_mult[self._duct]))
-        t_cells = steady_heated_pipe_temperature_k(x, **kw)
-        t_box = steady_heated_pipe_temperature_k(it.inlet_duct_length_m, **kw)
+        x = (np.arange(sl.stop - sl.start) + 0.5) * net.pipe_dx_m[self._duct]  # cell centres
+        t = steady_heated_pipe_temperature_k(
+            np.append(x, it.inlet_duct_length_m), mdot, op.t_amb_k, it.wall_temperature_k,
+            it.inlet_duct_diameter_m, float(net.pipe_heat_mult[self._duct]))
+        t_cells, t_box = t[:-1], float(t[-1])
         rho_new = state.q[sl, 2] / (cv * t_cells)  # at rest: E = ρ c_v T
         state.q[sl, 3] *= rho_new / state.q[sl, 0]
         state.q[sl, 0] = rho_new

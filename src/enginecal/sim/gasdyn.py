@@ -358,7 +358,7 @@ def steady_heated_pipe_temperature_k(x_m, mdot_kg_per_s: float, t_in_k: float, t
     inlet duct). mdot_kg_per_s ≤ 0 returns t_in_k.
 
     Checked against the finite-volume kernel (a heated pipe between two reservoirs run to its
-    steady state, tests/sim/test_gasdyn.py).
+    steady state, tests/sim/test_pipes.py).
     """
     x = np.asarray(x_m, dtype=float)
     if mdot_kg_per_s <= 0.0 or heat_mult <= 0.0:
