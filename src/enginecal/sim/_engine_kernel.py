@@ -77,8 +77,8 @@ N_EP = 22
 N_ACC = 7
 
 # Engine-wide accumulators (index into eacc)
-G_T, G_P_PLENUM, G_P_CMV, G_M_EXH, G_H_EXH, G_DT_MIN = range(6)
-N_GACC = 6
+G_T, G_P_PLENUM, G_P_CMV, G_M_EXH, G_H_EXH, G_DT_MIN, G_N_CFL_CAP = range(7)
+N_GACC = 7
 
 
 @njit(cache=True)
@@ -178,8 +178,19 @@ def _cylinder_updates(theta_deg, dt_s, par, gas, cyl_i, cyl_f, kk, acc, th_tab, 
 @njit(cache=True)
 def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab, cda_int_in,
                  cda_int_out, cda_exh_in, cda_exh_out, theta_deg, theta_stop_deg, rec_theta,
-                 rec_p, rec_n, rec_stride):
+                 rec_p, rec_n, rec_stride, sched_dt, bin_min_dt):
     """Step the engine from θ until a cylinder reaches IVC or EVO, or θ reaches θ_stop.
+
+    The time step: the CFL step of `max_time_step_s` (par[E_CFL]), or a deterministic step
+    that is the same in every cycle, so that the discrete map does not move with the state
+    (see the comment at the fixed step below). With n_b = sched_dt.size > 0 the engine cycle is
+    cut into n_b crank-angle bins of 720/n_b deg; a bin with sched_dt[b] > 0 is crossed in
+    steps of sched_dt[b] [s] (the caller makes it an integer fraction of the bin: the steps
+    land on its end, and the last is stretched by ≤ 5 % rather than leave a sliver), capped by
+    the CFL step (each such step counts in eacc[G_N_CFL_CAP]); bin_min_dt[b] collects the
+    smallest CFL step seen in bin b [s] (≤ 0 = none yet), from which the caller builds the
+    schedule. With sched_dt[b] = 0 (or n_b = 0) the step is par[E_DT_FIXED] when > 0, else the
+    CFL step, both capped by the CFL step.
 
     Returns (θ [deg, engine], event): event = −1 at θ_stop, else 2·c + 0 for IVC of cylinder c
     and 2·c + 1 for EVO. Every ``rec_stride`` steps (while k < rec_theta.size; rec_n[0] counts)
@@ -198,6 +209,7 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
     bc_mdot = state_args[12]
     bc_u_jet = state_args[15]
     face_flux = state_args[17]
+    wall_age = state_args[27]
     q = state_args[0]
     omega_deg = par[E_RPM] * 6.0  # [deg/s]
     n_c = cyl_i.shape[0]
@@ -215,13 +227,43 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
         dt = max_time_step_packed(net_args, state_args, par[E_CFL])
         if eacc[G_DT_MIN] <= 0.0 or dt < eacc[G_DT_MIN]:
             eacc[G_DT_MIN] = dt
-        # a fixed step (when set) keeps the discrete map the same from cycle to cycle: with a
-        # state-dependent CFL step the MUSCL–Hancock solution's small Δt dependence fed back
-        # into period-3..5 limit cycles of 0.5–3 % at some operating points
-        if par[E_DT_FIXED] > 0.0 and par[E_DT_FIXED] < dt:
-            dt = par[E_DT_FIXED]
-        if theta_deg + dt * omega_deg > theta_stop_deg:
-            dt = (theta_stop_deg - theta_deg) / omega_deg + 1e-12
+        # a fixed step or a crank-angle schedule (when set) keeps the discrete map the same
+        # from cycle to cycle: with a state-dependent CFL step the MUSCL–Hancock solution's
+        # small Δt dependence fed back into period-3..5 limit cycles of 0.5–3 % at some
+        # operating points
+        land = False
+        bin_end = 0.0
+        n_b = sched_dt.shape[0]
+        b = -1
+        k_abs = 0.0
+        if n_b > 0:
+            bw = 720.0 / n_b
+            k_abs = math.floor(theta_deg / bw + 1e-9)
+            b = int(k_abs) % n_b
+            if bin_min_dt[b] <= 0.0 or dt < bin_min_dt[b]:
+                bin_min_dt[b] = dt
+        if b >= 0 and sched_dt[b] > 0.0:
+            stretch = 1.05
+            if sched_dt[b] <= dt:
+                dt = sched_dt[b]
+            else:
+                eacc[G_N_CFL_CAP] += 1.0
+                stretch = 1.0
+            bin_end = (k_abs + 1.0) * bw
+            rem = (bin_end - theta_deg) / omega_deg
+            if rem <= stretch * dt:
+                dt = rem
+                land = True
+            if abs(bin_end - theta_stop_deg) < 1e-9:
+                bin_end = theta_stop_deg
+            elif theta_deg + dt * omega_deg > theta_stop_deg:
+                dt = (theta_stop_deg - theta_deg) / omega_deg + 1e-12
+                land = False
+        else:
+            if par[E_DT_FIXED] > 0.0 and par[E_DT_FIXED] < dt:
+                dt = par[E_DT_FIXED]
+            if theta_deg + dt * omega_deg > theta_stop_deg:
+                dt = (theta_stop_deg - theta_deg) / omega_deg + 1e-12
         # land exactly on the next cylinder event (IVC of an open, EVO of a closed cylinder),
         # so that the trapped state never depends on where the CFL steps happen to fall
         for c in range(n_c):
@@ -230,6 +272,7 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
             d_ev = (ev - a0) % 720.0
             if 1e-9 < d_ev < dt * omega_deg:
                 dt = d_ev / omega_deg * (1.0 + 1e-12)
+                land = False
         advance_packed(net_args, state_args, dt)
         dt_prev = dt
         # engine-wide accumulators: plenum and behind-CMV pressures, exhaust enthalpy flow
@@ -249,7 +292,13 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
         eacc[G_M_EXH] += dt * face_flux[fe, 0]
         eacc[G_H_EXH] += dt * face_flux[fe, 2]
         th_old = theta_deg
-        theta_deg += dt * omega_deg
+        if land:  # exactly on the bin's end (bins tile the cycle: θ_stop is one of them)
+            theta_deg = bin_end
+            # the wall terms are refreshed at the first step of a bin and every
+            # WALL_REFRESH_STEPS after it, the same steps in every cycle
+            wall_age[0] = 0
+        else:
+            theta_deg += dt * omega_deg
         step += 1
         k = rec_n[0]
         if step % rec_stride == 0 and k < rec_theta.shape[0]:

@@ -53,17 +53,38 @@ class SimulationOptions:
 
     cell_length_m: float = 0.03  # target Δx of the pipes [m]
     cfl: float = 0.8
-    fixed_step_factor: float = 0.9  # after the first cycle: Δt = factor × its smallest CFL step
+    fixed_step_factor: float = 0.9  # the step after the first cycle(s): factor × the CFL step
+    step_bin_deg: float = 8.0
+    """Crank-angle bin of the step schedule [deg, engine cycle; 720/step_bin_deg an integer].
+    From the first recorded cycle on, each bin is crossed in the same number of equal steps
+    every cycle, fixed_step_factor × the smallest CFL step seen in the bin (raised, never
+    lowered, when a later cycle's CFL step is smaller), so the discrete map does not move with
+    the state (`_engine_kernel.run_to_event`). 0: one fixed step for the whole cycle,
+    fixed_step_factor × the first cycle's smallest CFL step (the scheme before issue 16;
+    ~25 % more steps, since the CFL step moves by ±8 % over a cycle and the cold first cycle's
+    is ~11 % below the settled cycle's, docs/physics.md §16.5)."""
     tolerance: float = 0.005  # relative change of IMEP, residual and η_v between cycles
     min_cycles: int = 3
     max_cycles: int = 25
-    step_deg: float = 0.2  # closed-cycle RK4 step [deg CA]
+    step_deg: float = 0.4
+    """Closed-cycle RK4 step [deg CA]. 0.4 moves the settled outputs by ≤ 0.03 % against 0.2
+    (13 of 14 sample points; docs/physics.md §16.5) at half the closed-cycle cost; the
+    stand-alone closed cycle (ClosedCycleOptions) keeps 0.2."""
     preset_inlet_temperature: bool = False
     """Cold start with the inlet duct and air box at their steady heated temperatures
     (`Engine._preset_inlet_temperatures`) instead of ambient. Off: the start the bundled data
     were made with. On, the air box's slow thermal mode no longer biases a settled point
     (docs/physics.md §16.4: BMEP 0.5–1.9 % high at part load from ambient, 0.02–0.27 % at most
     points preset); the default follows the bundled data's rebuild (issue 16 item 6)."""
+
+    def __post_init__(self) -> None:
+        n_bins = 720.0 / self.step_bin_deg if self.step_bin_deg > 0.0 else 0.0
+        if self.step_bin_deg < 0.0 or abs(n_bins - round(n_bins)) > 1e-9:
+            raise ValueError(f"step_bin_deg: {self.step_bin_deg}: must be 0 or divide 720 deg "
+                             "into a whole number of bins (e.g. 4, 6, 8, 10, 12)")
+        if not 0.0 < self.fixed_step_factor <= 1.0:
+            raise ValueError(f"fixed_step_factor: {self.fixed_step_factor}: must be within "
+                             "(0, 1] (a fraction of the CFL step)")
 
 
 @dataclass
@@ -554,6 +575,7 @@ class Engine:
             pending = {}
             theta = 0.0
         self._apply_point(state, op)
+        state.wall_age[0] = 0  # the pipes were set by hand: refresh the wall-term cache
         # cylinders closed at the start need an EVO state: run a guessed closed cycle
         for c in range(n_c):
             th_c = (theta - tdc[c]) % 720.0
@@ -585,10 +607,14 @@ class Engine:
         converged = False
         cycles = 0
         last_closed: dict[int, tuple] = {}
+        cfl_capped = 0
         cycle_start = math.floor(theta / 720.0 + 1e-9) * 720.0
+        n_bins = round(720.0 / opt.step_bin_deg) if opt.step_bin_deg > 0.0 else 0
+        sched = _StepSchedule(n_bins, op.rpm, opt.fixed_step_factor)
         for n in range(opt.max_cycles):
             acc = np.zeros((n_c, EK.N_ACC))
             eacc = np.zeros(EK.N_GACC)
+            sched.bin_min_dt[:] = 0.0
             closed_this: dict[int, tuple] = {}
             theta_stop = cycle_start + 720.0 * (n + 1)
             final = n == opt.max_cycles - 1
@@ -601,7 +627,8 @@ class Engine:
             while True:
                 theta, ev = EK.run_to_event(
                     net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab, ci_in,
-                    ci_out, ce_in, ce_out, theta, theta_stop, rec_theta, rec_p, rec_n, stride
+                    ci_out, ce_in, ce_out, theta, theta_stop, rec_theta, rec_p, rec_n, stride,
+                    sched.dt_s, sched.bin_min_dt
                 )
                 if ev < 0:
                     break
@@ -616,9 +643,15 @@ class Engine:
                     self._reopen_cylinder(state, kk, c, pending.pop(c), evo)
                     cyl_f[c, 1] = 1.0
             cycles = n + 1
-            if par[EK.E_DT_FIXED] <= 0.0:
+            if n_bins == 0 and par[EK.E_DT_FIXED] <= 0.0:
                 # from now on a fixed step: 90 % of the smallest CFL step of this first cycle
                 par[EK.E_DT_FIXED] = opt.fixed_step_factor * eacc[EK.G_DT_MIN]
+            cfl_capped += int(eacc[EK.G_N_CFL_CAP])
+            # the schedule from the first recorded cycle on (a cold start's first cycle runs
+            # on the CFL step and its waves are not yet the engine's: its smallest CFL step is
+            # ~11 % below the settled cycle's), then only ever refined
+            if n_bins and (sched.built or n >= 1 or warm_start is not None):
+                sched.update()
             if len(closed_this) < n_c:  # first partial cycle after a cold start
                 last_closed.update(closed_this)
                 continue
@@ -638,7 +671,11 @@ class Engine:
             "kk": kk.copy(),
             "pending": dict(pending),
             "theta_deg": theta,
-            "dt_fixed_s": float(par[EK.E_DT_FIXED]),  # the fixed step the last cycles ran on
+            # the fixed step the last cycles ran on (the schedule's smallest step), which the
+            # transient plant (enginecal.sim.transient) goes on with
+            "dt_fixed_s": float(par[EK.E_DT_FIXED]) if n_bins == 0 else sched.min_dt_s,
+            "step_schedule_n": sched.n_steps.copy(),  # steps per crank-angle bin
+            "steps_cfl_capped": cfl_capped,  # scheduled steps the CFL step cut short
             "acc": acc.copy(),  # per-cylinder accumulators of the last cycle (EK.A_*)
         }
         sol = EngineSolution(outputs=outputs, history=history, warm_start=warm,
@@ -735,6 +772,44 @@ class Engine:
             "cycles": int(cycles),
             "wall_time_s": float(wall),
         }
+
+
+class _StepSchedule:
+    """The crank-angle time-step schedule of `Engine.simulate` (see `SimulationOptions`).
+
+    ``dt_s[b]`` [s] is the step of bin b (0: not built yet, the kernel takes the CFL step);
+    ``bin_min_dt[b]`` [s] the smallest CFL step the kernel saw in bin b over the cycle just
+    run. `update` turns those into ``n_steps[b]`` equal steps per bin, each at most
+    ``factor`` × that CFL step, and keeps the larger of the old and the new count, so the
+    schedule stops changing once the cycle has settled (a count that could also fall would let
+    the state and the step feed back on each other). Bins the cycle did not reach keep the
+    smallest step of those it did.
+    """
+
+    def __init__(self, n_bins: int, rpm: float, factor: float):
+        self.n_bins = n_bins
+        self.bin_s = 720.0 / n_bins / (6.0 * rpm) if n_bins else 0.0  # time to cross a bin
+        self.factor = factor
+        self.dt_s = np.zeros(n_bins)
+        self.bin_min_dt = np.zeros(n_bins)
+        self.n_steps = np.zeros(n_bins, dtype=np.int64)
+
+    @property
+    def built(self) -> bool:
+        return bool(self.n_bins) and bool(self.n_steps[0] > 0)
+
+    @property
+    def min_dt_s(self) -> float:
+        return float(self.dt_s.min()) if self.built else 0.0
+
+    def update(self) -> None:
+        seen = self.bin_min_dt > 0.0
+        if not seen.any():
+            return
+        cfl = np.where(seen, self.bin_min_dt, self.bin_min_dt[seen].min())
+        need = np.ceil(self.bin_s / (self.factor * cfl) - 1e-9).astype(np.int64)
+        self.n_steps = np.maximum(self.n_steps, np.maximum(need, 1))
+        self.dt_s = self.bin_s / self.n_steps
 
 
 def _pending_from(res, m: float, x_res: float) -> tuple[float, float, float, float]:

@@ -234,8 +234,18 @@ STATE_KERNEL_ARGS = (
     "work",
     "rc",
     "bc_slope",
+    "cell_wall",
+    "wall_age",
 )
 _SCRATCH = ("w", "wl", "wr", "vol_acc", "work", "rc")
+#: Derived per-cell wall-term cache of `_update_cells`: saved by `to_arrays` (so that a
+#: saved state goes on bit for bit), rebuilt at the next step when an older save lacks it
+_CACHE = ("cell_wall", "wall_age")
+#: The wall terms' transcendental parts (viscosity, turbulent friction factor, Nusselt number)
+#: are refreshed every this many steps and held in between (`_update_cells`); the terms
+#: themselves follow ρ, u and T every step. At 4 the settled engine outputs move by < 0.05 %
+#: (docs/physics.md §16.5) and a step is ~15 % cheaper.
+WALL_REFRESH_STEPS = 4
 N_WORK_COLS = 17
 
 
@@ -1067,8 +1077,19 @@ def _internal_fluxes(pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, w, wl, wr
 @njit(cache=True, error_model="numpy")
 def _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_heat_kind,
                   pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m, cell_vol_m3,
-                  face_area_m2, q, w, wl, wr, face_flux, dt):
-    """Finite-volume update with the area, friction and wall-heat sources."""
+                  face_area_m2, q, w, wl, wr, face_flux, cell_wall, wall_age, dt):
+    """Finite-volume update with the area, friction and wall-heat sources.
+
+    The wall terms' costly parts are cached per cell in cell_wall (μ [Pa s], the turbulent
+    Fanning factor at max(Re, RE_LAMINAR), the heat coefficient (4/Pr)·hm·Nu·μ·c_p·V/D²
+    [W/K]) and refreshed when wall_age[0] ≤ 0, then every WALL_REFRESH_STEPS steps; in
+    between, the friction uses the cell's own Re with the cached μ (16/Re when laminar, so
+    it stays linear in u through a flow reversal) and the heat flux the cell's own T.
+    """
+    refresh = wall_age[0] <= 0
+    if refresh:
+        wall_age[0] = WALL_REFRESH_STEPS
+    wall_age[0] -= 1
     for k in range(pipe_cell0.shape[0]):
         c0 = pipe_cell0[k]
         f0 = pipe_face0[k]
@@ -1096,22 +1117,33 @@ def _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_h
                 t = w[i, 2] / (rho * r)
                 d = cell_dia_m[i]
                 inv_d = 1.0 / d
-                mu = _mu_sutherland(t)
-                re = rho * abs(u) * d / mu
-                if re > 0.0:
-                    ln_re = 0.0
-                    if (need_ln and re >= RE_LAMINAR) or heat_ln:
-                        ln_re = math.log(re)
-                    vol = cell_vol_m3[i]
-                    if fm > 0.0:
-                        ff = _fanning(re, ln_re, rough * inv_d)
-                        s_mom -= fm * 2.0 * ff * rho * u * abs(u) * inv_d * vol
-                    if heat:
+                vol = cell_vol_m3[i]
+                if refresh:
+                    mu = _mu_sutherland(t)
+                    re = rho * abs(u) * d / mu
+                    ff_t = 0.0
+                    if need_ln:
+                        re_t = max(re, RE_LAMINAR)
+                        ff_t = _fanning(re_t, math.log(re_t), rough * inv_d)
+                    h_c = 0.0
+                    if heat and re > 0.0:
+                        ln_re = math.log(re) if heat_ln else 0.0
                         ln_mu = math.log(mu / mu_w) if kind == HEAT_EXHAUST_PORT else 0.0
                         nu = _nusselt(kind, re, ln_re, ln_mu)
-                        s_en += (4.0 / PRANDTL) * hm * nu * mu * (r + cv) * (tw - t) * (
-                            inv_d * inv_d * vol
-                        )
+                        h_c = (4.0 / PRANDTL) * hm * nu * mu * (r + cv) * (inv_d * inv_d * vol)
+                    cell_wall[i, 0] = mu
+                    cell_wall[i, 1] = ff_t
+                    cell_wall[i, 2] = h_c
+                else:
+                    mu = cell_wall[i, 0]
+                    ff_t = cell_wall[i, 1]
+                    h_c = cell_wall[i, 2]
+                if fm > 0.0:
+                    re = rho * abs(u) * d / mu
+                    if re > 0.0:
+                        ff = 16.0 / re if re < RE_LAMINAR else ff_t
+                        s_mom -= fm * 2.0 * ff * rho * u * abs(u) * inv_d * vol
+                s_en += h_c * (tw - t)
             q[i, 0] += c * (face_flux[fl, 0] - face_flux[fr, 0])
             q[i, 1] += c * (face_flux[fl, 1] - face_flux[fr, 1] + s_mom)
             q[i, 2] += c * (face_flux[fl, 2] - face_flux[fr, 2] + s_en)
@@ -1370,7 +1402,7 @@ def advance(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_wall_k, p
             face_area_m2, bc_type, bc_pipe, bc_side, bc_vol, jn_first, jn_count, jn_conn,
             q, vol, vol_v, vol_dvdt, vol_active, vol_fixed, vol_q_loss_w, bc_cda_in, bc_cda_out,
             bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot, bc_mass, bc_mass_b, bc_u_jet, bc_p_face,
-            face_flux, time_s, w, wl, wr, vol_acc, work, rc, bc_slope, dt_s):
+            face_flux, time_s, w, wl, wr, vol_acc, work, rc, bc_slope, cell_wall, wall_age, dt_s):
     """Advance the whole network (pipes, connections, volumes) by one explicit step dt_s [s].
 
     Arguments: the arrays named in `NET_KERNEL_ARGS` then `STATE_KERNEL_ARGS` (use
@@ -1394,7 +1426,7 @@ def advance(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_wall_k, p
                  dt_s)
     _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_heat_kind,
                   pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m,
-                  cell_vol_m3, face_area_m2, q, w, wl, wr, face_flux, dt_s)
+                  cell_vol_m3, face_area_m2, q, w, wl, wr, face_flux, cell_wall, wall_age, dt_s)
     _update_volumes(gas, vol, vol_v, vol_dvdt, vol_active, vol_fixed, vol_q_loss_w, vol_acc,
                     dt_s)
     time_s[0] += dt_s
@@ -1407,7 +1439,7 @@ def max_time_step_s(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_w
                     jn_first, jn_count, jn_conn, q, vol, vol_v, vol_dvdt, vol_active, vol_fixed,
                     vol_q_loss_w, bc_cda_in, bc_cda_out, bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot,
                     bc_mass, bc_mass_b, bc_u_jet, bc_p_face, face_flux, time_s, w, wl, wr,
-                    vol_acc, work, rc, bc_slope, cfl):
+                    vol_acc, work, rc, bc_slope, cell_wall, wall_age, cfl):
     """Largest stable time step [s] of the network for the Courant number cfl [-] (e.g. 0.8).
 
     Δt = cfl / max(max_cells (|u| + a)/Δx, max_volumes Σ_c Y_c a_j / V_j): the CFL limit of the
@@ -1692,7 +1724,10 @@ class NetworkState:
     cumulative ``bc_mass``, ``bc_mass_b`` [kg] (signs: module docstring); ``face_flux[n_faces,
     4]`` (total fluxes of the last step); ``time_s[0]`` [s]. Unit-named aliases
     (``vol_v_m3``, ``bc_mdot_kg_per_s``, …) refer to the same arrays.
-    Scratch (contents meaningless between steps): w, wl, wr, vol_acc, work, rc.
+    Scratch (contents meaningless between steps): w, wl, wr, vol_acc, work, rc. Derived
+    cache: ``cell_wall[n_cells, 3]`` and ``wall_age[1]`` of the wall terms (`_update_cells`);
+    set ``wall_age[0] = 0`` after changing ``q`` by hand to refresh it at the next step
+    (`set_pipe_state` does).
     """
 
     q: np.ndarray
@@ -1721,6 +1756,8 @@ class NetworkState:
     work: np.ndarray
     rc: np.ndarray
     bc_slope: np.ndarray
+    cell_wall: np.ndarray
+    wall_age: np.ndarray
 
     def __getattr__(self, name):
         alias = _STATE_UNITS.get(name)
@@ -1752,13 +1789,16 @@ class NetworkState:
         """State from a dict made by `to_arrays` (or an ``np.load`` archive); scratch rebuilt."""
         kw = {}
         for f in fields(cls):
-            if f.name in _SCRATCH or f.name == "bc_slope":
+            if f.name in _SCRATCH or f.name in _CACHE or f.name == "bc_slope":
                 continue
             kw[f.name] = np.ascontiguousarray(arrays[f.name]).copy()
         n_c = kw["bc_mdot"].shape[0]
         kw["bc_slope"] = (np.ascontiguousarray(arrays["bc_slope"]).copy()
                           if "bc_slope" in arrays else np.zeros((n_c, 2)))
         kw.update(_scratch(kw["q"].shape[0], kw["vol"].shape[0], kw["bc_mdot"].shape[0]))
+        if all(name in arrays for name in _CACHE):
+            for name in _CACHE:
+                kw[name] = np.ascontiguousarray(arrays[name]).copy()
         return cls(**kw)
 
 
@@ -1770,6 +1810,9 @@ def _scratch(n_cells: int, n_vol: int, n_conn: int) -> dict[str, np.ndarray]:
         "vol_acc": np.zeros((n_vol, 4)),
         "work": np.zeros((max(3, n_conn), N_WORK_COLS)),
         "rc": np.zeros((3, N_RC_COLS)),
+        # not scratch, but derived: rebuilt at the first step (wall_age 0)
+        "cell_wall": np.zeros((n_cells, 3)),
+        "wall_age": np.zeros(1, dtype=np.int64),
     }
 
 
@@ -2092,6 +2135,7 @@ def set_pipe_state(net: Network, state: NetworkState, pipe: int, p_pa, t_k, u_m_
     """Set pipe `pipe`'s cells from p [Pa], T [K], u [m/s] (+x), Y [-] (scalars or per cell)."""
     sl = net.pipe_cells(pipe)
     state.q[sl] = _conserved(net.gas, p_pa, t_k, u_m_per_s, y)
+    state.wall_age[0] = 0  # the wall-term cache is refreshed at the next step
 
 
 def set_volume_state(net: Network, state: NetworkState, vol: int, p_pa: float, t_k: float,
