@@ -324,3 +324,73 @@ def test_inlet_temperature_preset_starts_the_air_box_at_its_periodic_temperature
     assert o_pre["bmep_kpa"] == pytest.approx(o_ref["bmep_kpa"], rel=5e-3)
     assert t_ref - t_amb > 2.0
     assert o_amb["bmep_kpa"] > 1.01 * o_ref["bmep_kpa"]
+
+
+def test_step_schedule_only_ever_refines_and_keeps_every_step_under_the_cfl_bound():
+    """`_StepSchedule`: each bin crossed in a whole number of equal steps ≤ factor × the
+    smallest CFL step seen in it; a later, larger CFL step never lowers a count (so the
+    schedule freezes once a point settles), a smaller one raises it; unseen bins take the
+    smallest step of the seen ones."""
+    from enginecal.sim.engine import _StepSchedule
+
+    s = _StepSchedule(90, 2000.0, 0.9)
+    bin_s = 8.0 / (6.0 * 2000.0)  # an 8-degree bin at 2000 rpm [s]
+    assert s.bin_s == pytest.approx(bin_s)
+    assert not s.built and s.min_dt_s == 0.0
+    rng = np.random.default_rng(3)
+    cfl = rng.uniform(30e-6, 37e-6, 90)
+    s.bin_min_dt[:] = cfl
+    s.bin_min_dt[7] = 0.0  # a bin the cycle did not reach
+    s.update()
+    assert s.built
+    seen = np.arange(90) != 7
+    assert np.all(s.dt_s[seen] <= 0.9 * cfl[seen] * (1 + 1e-12))
+    # the fewest such steps: one fewer would exceed the bound
+    n = s.n_steps[seen]
+    assert np.all(s.dt_s[seen] * n / (n - 1) > 0.9 * cfl[seen])
+    assert s.dt_s[7] <= 0.9 * cfl[seen].min() * (1 + 1e-12)
+    assert np.allclose(s.n_steps * s.dt_s, bin_s, rtol=1e-14)
+    n0 = s.n_steps.copy()
+    s.bin_min_dt[:] = 1.05 * cfl  # a later cycle with larger CFL steps: nothing changes
+    s.update()
+    assert np.array_equal(s.n_steps, n0)
+    s.bin_min_dt[:] = cfl
+    s.bin_min_dt[20] = 0.5 * cfl[20]  # a smaller one: that bin is refined
+    s.update()
+    assert s.n_steps[20] > n0[20] and np.array_equal(np.delete(s.n_steps, 20), np.delete(n0, 20))
+
+
+def test_step_schedule_lands_on_every_bin_end_and_matches_the_single_fixed_step(spec):
+    """With the crank-angle schedule the settled cycle's steps land exactly on every 8° bin
+    end (the discrete map is the same every cycle), no scheduled step exceeded the CFL step,
+    and the settled point agrees with the old single fixed step (0.9 × the first cycle's
+    smallest CFL step, `step_bin_deg = 0`) within 0.5 % in BMEP and η_v: the two differ only
+    in Δt, which MUSCL–Hancock's second order makes a small change (docs/physics.md §16.5)."""
+    from enginecal.sim.engine import SimulationOptions
+
+    op = OperatingPoint(rpm=3000.0, throttle_dia_cm=1.589, spark_btdc=30.0)
+    sol = Engine(spec).simulate(op, record_traces=True)
+    old = Engine(spec, options=SimulationOptions(step_bin_deg=0.0)).simulate(op)
+    assert sol.outputs["converged"] and old.outputs["converged"]
+    theta, _p = sol.network_traces
+    frac = np.mod(theta, 8.0)
+    on_edge = np.minimum(frac, 8.0 - frac) < 1e-9
+    ends = np.round(theta[on_edge] / 8.0)
+    assert np.unique(ends).size == 90  # all 90 bin ends of the recorded cycle
+    assert sol.warm_start["steps_cfl_capped"] == 0
+    n = sol.warm_start["step_schedule_n"]
+    assert n.min() >= 1 and sol.warm_start["dt_fixed_s"] == pytest.approx(
+        8.0 / (6.0 * 3000.0) / n.max())
+    for k in ("bmep_kpa", "vol_eff"):
+        assert sol.outputs[k] == pytest.approx(old.outputs[k], rel=5e-3)
+
+
+@pytest.mark.parametrize("kw, field", [({"step_bin_deg": 7.0}, "step_bin_deg"),
+                                       ({"step_bin_deg": -8.0}, "step_bin_deg"),
+                                       ({"fixed_step_factor": 1.2}, "fixed_step_factor")])
+def test_bad_simulation_options_are_one_line_errors(kw, field):
+    from enginecal.sim.engine import SimulationOptions
+
+    with pytest.raises(ValueError, match=f"^{field}: ") as exc:
+        SimulationOptions(**kw)
+    assert "\n" not in str(exc.value)
