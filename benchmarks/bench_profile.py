@@ -124,11 +124,12 @@ def _repeat_sum(fn, n, args):
 
 
 @njit
-def _repeat_restoring(fn, n, args, dst1, src1, dst2, src2):
-    """n calls of fn, each after restoring dst1, dst2 (the face solvers' warm starts)."""
+def _repeat_restoring(fn, n, args, dst1, src1, dst2, src2, dst3, src3):
+    """n calls of fn, each after restoring dst1..dst3 (the face solvers' warm starts)."""
     for _ in range(n):
         dst1[:] = src1
         dst2[:] = src2
+        dst3[:] = src3
         fn(*args)
     return n
 
@@ -361,9 +362,11 @@ def block_env(eng: Engine, snap: dict) -> dict:
     # face-solver warm starts as the step after the sample sees them (restored before each call)
     env["_p_face0"] = env["bc_p_face"].copy()
     env["_slope0"] = env["bc_slope"].copy()
+    env["_p_prev0"] = env["bc_p_prev"].copy()
     G._connections(*fill(G._connections, env))
     env["bc_p_face"][:] = env["_p_face0"]
     env["bc_slope"][:] = env["_slope0"]
+    env["bc_p_prev"][:] = env["_p_prev0"]
     return env
 
 
@@ -383,15 +386,16 @@ def time_blocks(eng: Engine, snaps: list[dict], groups: dict,
         add("full step (run_to_event)", time_full_step(snap, dispatch_s))
         env = block_env(eng, snap)
         pf, pf0, sl, sl0 = env["bc_p_face"], env["_p_face0"], env["bc_slope"], env["_slope0"]
-        restore = time_loop(lambda n, pf=pf, pf0=pf0, sl=sl, sl0=sl0:
-                            _repeat_restoring(_noop, n, (0,), pf, pf0, sl, sl0))
+        pp, pp0 = env["bc_p_prev"], env["_p_prev0"]
+        restore = time_loop(lambda n, pf=pf, pf0=pf0, sl=sl, sl0=sl0, pp=pp, pp0=pp0:
+                            _repeat_restoring(_noop, n, (0,), pf, pf0, sl, sl0, pp, pp0))
         for label, _g, fn, restoring in BLOCKS:
             e = {**env, "dt_s": 0.0} if fn is EK._cylinder_updates else env
             if fn in (G._update_cells, G._update_volumes):
                 e = {**env, "dt": 0.0}  # same arithmetic, state left as sampled
             args = fill(fn, e)
             if restoring:
-                t = time_loop(lambda n, fn=fn, args=args, r=(pf, pf0, sl, sl0):
+                t = time_loop(lambda n, fn=fn, args=args, r=(pf, pf0, sl, sl0, pp, pp0):
                               _repeat_restoring(fn, n, args, *r)) - restore
             else:
                 loop = _repeat_sum if fn is G.max_time_step_s else _repeat
@@ -410,7 +414,7 @@ def time_blocks(eng: Engine, snaps: list[dict], groups: dict,
             if gname != "junction":
                 e["jn_first"] = empty
             args = fill(G._connections, e)
-            t = time_loop(lambda n, args=args, r=(pf, pf0, sl, sl0):
+            t = time_loop(lambda n, args=args, r=(pf, pf0, sl, sl0, pp, pp0):
                           _repeat_restoring(G._connections, n, args, *r)) - restore
             if base is None:
                 base = t

@@ -67,7 +67,8 @@ def main() -> None:
     ap.add_argument("--accuracy", action="store_true",
                     help="also the settled points' error against the periodic state")
     ap.add_argument("--baseline", default=BASELINE_REV,
-                    help="git revision to time against in the same run ('none' to skip)")
+                    help="git revision (or a folder holding an enginecal package) to time "
+                         "against in the same run ('none' to skip)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -209,7 +210,10 @@ def worker() -> None:
 
 
 def _baseline_src(rev: str) -> Path:
-    """The ``src/`` of git revision rev, extracted once into a cache folder."""
+    """The ``src/`` of git revision rev, extracted once into a cache folder (or rev itself when
+    it is a folder holding the enginecal package, e.g. a copy of ``src/`` before a change)."""
+    if (Path(rev) / "enginecal" / "__init__.py").is_file():
+        return Path(rev).resolve()
     sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short=12", rev], check=True,
                          capture_output=True, text=True).stdout.strip()
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))

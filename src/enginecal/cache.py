@@ -69,6 +69,18 @@ def _source_hash(module: str) -> str:
     return hashlib.sha256(Path(mod.__file__).read_bytes()).hexdigest()
 
 
+def numba_dependency_hash(dependencies: Sequence[str]) -> str:
+    """SHA-256 over the named package sources (paths relative to the enginecal package, taken
+    sorted, each path then its bytes): the ``NUMBA_DEPENDENCY_SHA256`` a compiled kernel module
+    records for the sources its kernels inline, which numba's cache does not track."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for rel in sorted(dependencies):
+        h.update(rel.encode())
+        h.update((root / rel).read_bytes())
+    return h.hexdigest()
+
+
 def _cached(kind: str, key: str, build: Callable[[], _T], load: Callable[[Path], _T],
             save: Callable[[_T, Path], None]) -> _T:
     """``load`` the file ``<kind>/<key>.npz``, or ``build`` the value and ``save`` it there.

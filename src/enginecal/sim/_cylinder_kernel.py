@@ -59,6 +59,18 @@ from enginecal.physics.turbulence import (
     taylor_microscale_m,
 )
 
+#: Sources (relative to the enginecal package) whose numba functions and constants this
+#: module's compiled kernels (run_kernel) inline. numba's ``cache=True`` keys a cached kernel
+#: on its own file's contents only: after an edit of one of these alone it would load the
+#: stale kernel. ``NUMBA_DEPENDENCY_SHA256`` is their hash
+#: (`enginecal.cache.numba_dependency_hash`); tests/sim/test_kernel_caches.py fails until it
+#: is updated (``python scripts/update_numba_hashes.py``), and updating it (an edit of this
+#: file) makes numba compile afresh.
+NUMBA_DEPENDENCIES = ("constants.py", "physics/flame_geometry.py", "physics/flame_speed.py",
+                       "physics/heat_transfer.py", "physics/kinematics.py", "physics/nox.py",
+                       "physics/thermo.py", "physics/turbulence.py")
+NUMBA_DEPENDENCY_SHA256 = "10e0fa6e088175b1cf378b43ef10479cddbfae269d55bf7f11a890440b6edeb5"
+
 N_STATE = 9
 IY_U, IY_SU, IY_MB, IY_ME, IY_KM, IY_KT, IY_NO, IY_W, IY_Q = range(N_STATE)
 
@@ -139,7 +151,7 @@ A_P, A_TB, A_TU, A_RB, A_SPARKED, A_UP0, A_L0, A_RHOU0, A_RF, A_AF, A_SL, A_UPRI
 N_ALG = 13
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _solve_state(y, vol, par, ucoef, bdata, bgrid, alg):
     """Algebraic two-zone state: given U, s_u, m_b and V find p, T_u, T_b [Pa, K, K].
 
@@ -213,7 +225,7 @@ def _solve_state(y, vol, par, ucoef, bdata, bgrid, alg):
     alg[A_RB] = r_b
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _volume(theta_deg, par):
     if par[P_FIXED_VOLUME] > 0.5:
         theta_deg = par[P_THETA0]
@@ -221,7 +233,7 @@ def _volume(theta_deg, par):
     return cylinder_volume_m3(th, par[P_BORE], par[P_STROKE], par[P_ROD], par[P_CR])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _rhs(theta_deg, y, par, ucoef, bdata, bgrid, ftab_v, ftab_a, fgrid, alg, props, dy):
     """Derivatives of the state per degree crank angle [unit/deg CA]."""
     bore = par[P_BORE]
@@ -369,7 +381,7 @@ def _rhs(theta_deg, y, par, ucoef, bdata, bgrid, ftab_v, ftab_a, fgrid, alg, pro
     dy[IY_Q] = q_tot * dt_dth
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _rk4_step(theta, h, y, par, ucoef, bdata, bgrid, ftab_v, ftab_a, fgrid, alg, props, k1, k2,
               k3, k4, ytmp):
     """Classical RK4 step of size h [deg]; k1 must hold the derivative at (theta, y) on entry."""
@@ -389,7 +401,7 @@ def _rk4_step(theta, h, y, par, ucoef, bdata, bgrid, ftab_v, ftab_a, fgrid, alg,
         y[IY_MB] = par[P_MASS]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _ignite(theta, y, par, ucoef, bdata, bgrid, ftab_v, ftab_a, fgrid, alg):
     """Spark: freeze u', L, ρ_u for rapid distortion and create a burned kernel of radius r_k.
 
@@ -437,7 +449,7 @@ def _ignite(theta, y, par, ucoef, bdata, bgrid, ftab_v, ftab_a, fgrid, alg):
     alg[A_SPARKED] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _table_volume_at_radius(r, x_p, fgrid, ftab_v, n_r, n_xp):
     i = (r - fgrid[0]) / fgrid[1]
     i0 = min(max(int(i), 0), n_r - 2)
@@ -450,7 +462,7 @@ def _table_volume_at_radius(r, x_p, fgrid, ftab_v, n_r, n_xp):
     return (1.0 - wj) * v0 + wj * v1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _record(out, row, theta, y, par, alg):
     m = par[P_MASS]
     out[row, O_THETA] = theta

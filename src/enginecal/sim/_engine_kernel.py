@@ -36,7 +36,26 @@ from enginecal.physics.kinematics import (
     piston_displacement_m,
 )
 from enginecal.physics.turbulence import integral_scale_m
-from enginecal.sim.gasdyn import _r_cv, advance_packed, max_time_step_packed
+from enginecal.sim.gasdyn import (
+    _connections,
+    _internal_fluxes,
+    _r_cv,
+    _reconstruct,
+    _time_step,
+    _update_cells,
+    _update_volumes,
+)
+
+#: Sources (relative to the enginecal package) whose numba functions and constants this
+#: module's compiled kernels (run_to_event) inline. numba's ``cache=True`` keys a cached kernel
+#: on its own file's contents only: after an edit of one of these alone it would load the
+#: stale kernel. ``NUMBA_DEPENDENCY_SHA256`` is their hash
+#: (`enginecal.cache.numba_dependency_hash`); tests/sim/test_kernel_caches.py fails until it
+#: is updated (``python scripts/update_numba_hashes.py``), and updating it (an edit of this
+#: file) makes numba compile afresh.
+NUMBA_DEPENDENCIES = ("constants.py", "physics/heat_transfer.py", "physics/kinematics.py",
+                       "physics/turbulence.py", "physics/valves.py", "sim/gasdyn.py")
+NUMBA_DEPENDENCY_SHA256 = "fff19544b919309afb1ba5ffc2f8c28892b5c85175d4aabea1283ddd5a3f6484"
 
 (
     E_BORE,
@@ -81,7 +100,7 @@ G_T, G_P_PLENUM, G_P_CMV, G_M_EXH, G_H_EXH, G_DT_MIN, G_N_CFL_CAP = range(7)
 N_GACC = 7
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _interp_tab(th_c, par, tab, c):
     x = th_c / par[E_DTH_TAB]
     i = int(x)
@@ -92,7 +111,7 @@ def _interp_tab(th_c, par, tab, c):
     return (1.0 - w) * tab[c, i] + w * tab[c, i + 1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cylinder_updates(theta_deg, dt_s, par, gas, cyl_i, cyl_f, kk, acc, th_tab, cda_int_in,
                       cda_int_out, cda_exh_in, cda_exh_out, vol, vol_v, vol_dvdt, vol_active,
                       vol_q_loss_w, bc_cda_in, bc_cda_out, bc_mdot, bc_u_jet):
@@ -175,7 +194,7 @@ def _cylinder_updates(theta_deg, dt_s, par, gas, cyl_i, cyl_f, kk, acc, th_tab, 
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab, cda_int_in,
                  cda_int_out, cda_exh_in, cda_exh_out, theta_deg, theta_stop_deg, rec_theta,
                  rec_p, rec_n, rec_stride, sched_dt, bin_min_dt):
@@ -198,19 +217,22 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
     (NaN while closed), intake- and exhaust-valve mass flow into the cylinder [kg/s];
     rec_p[k, 4 n_c] = plenum pressure [Pa].
     """
-    gas = net_args[0]
-    vol = state_args[1]
-    vol_v = state_args[2]
-    vol_dvdt = state_args[3]
-    vol_active = state_args[4]
-    vol_q_loss_w = state_args[6]
-    bc_cda_in = state_args[7]
-    bc_cda_out = state_args[8]
-    bc_mdot = state_args[12]
-    bc_u_jet = state_args[15]
-    face_flux = state_args[17]
-    wall_age = state_args[27]
-    q = state_args[0]
+    # the arrays by name, once per call: the network's kernels below are inlined
+    # (inline="always"), so passing them costs no reference counting per step. Before, the
+    # tuples were unpacked into non-inlined calls at every step, and numba's atomic
+    # incref/decref of ~600 arrays per step took ~40 % of the engine's CPU time (perf).
+    # The names follow gasdyn.NET_KERNEL_ARGS / STATE_KERNEL_ARGS (tests/sim/test_engine.py).
+    (
+        gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_wall_k, pipe_heat_kind,
+        pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m, cell_vol_m3,
+        face_area_m2, bc_type, bc_pipe, bc_side, bc_vol, jn_first, jn_count, jn_conn,
+    ) = net_args
+    (
+        q, vol, vol_v, vol_dvdt, vol_active, vol_fixed, vol_q_loss_w, bc_cda_in, bc_cda_out,
+        bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot, bc_mass, bc_mass_b, bc_u_jet, bc_p_face,
+        face_flux, time_s, w, wl, wr, vol_acc, work, rc, bc_slope, cell_wall, wall_age,
+        bc_p_prev,
+    ) = state_args
     omega_deg = par[E_RPM] * 6.0  # [deg/s]
     n_c = cyl_i.shape[0]
     step = 0
@@ -224,7 +246,9 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
                           cda_int_in, cda_int_out, cda_exh_in, cda_exh_out, vol, vol_v,
                           vol_dvdt, vol_active, vol_q_loss_w, bc_cda_in, bc_cda_out, bc_mdot,
                           bc_u_jet)
-        dt = max_time_step_packed(net_args, state_args, par[E_CFL])
+        dt = _time_step(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, face_area_m2, bc_type,
+                        bc_pipe, bc_side, bc_vol, q, vol, vol_v, vol_active, vol_fixed,
+                        bc_cda_in, bc_cda_out, vol_acc, par[E_CFL])  # = max_time_step_s
         if eacc[G_DT_MIN] <= 0.0 or dt < eacc[G_DT_MIN]:
             eacc[G_DT_MIN] = dt
         # a fixed step or a crank-angle schedule (when set) keeps the discrete map the same
@@ -273,7 +297,24 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
             if 1e-9 < d_ev < dt * omega_deg:
                 dt = d_ev / omega_deg * (1.0 + 1e-12)
                 land = False
-        advance_packed(net_args, state_args, dt)
+        # = gasdyn.advance(..., dt), its body written out: CPython passes a call of more
+        # than 30 arguments as *args, which numba cannot inline, so calling advance would
+        # pay the reference counting of its 49 arrays every step
+        _reconstruct(gas, pipe_cell0, pipe_ncell, pipe_dx_m, pipe_face0, cell_vol_m3,
+                     face_area_m2, q, w, wl, wr, dt)
+        _internal_fluxes(pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, w, wl, wr, face_flux)
+        _connections(gas, pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, bc_type, bc_pipe,
+                     bc_side, bc_vol, jn_first, jn_count, jn_conn, vol, vol_v, vol_active,
+                     bc_cda_in, bc_cda_out, bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot, bc_mass,
+                     bc_mass_b, bc_u_jet, bc_p_face, face_flux, wl, wr, vol_acc, work, rc,
+                     bc_slope, bc_p_prev, dt)
+        _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_heat_kind,
+                      pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m,
+                      cell_vol_m3, face_area_m2, q, w, wl, wr, face_flux, cell_wall, wall_age,
+                      dt)
+        _update_volumes(gas, vol, vol_v, vol_dvdt, vol_active, vol_fixed, vol_q_loss_w,
+                        vol_acc, dt)
+        time_s[0] += dt
         dt_prev = dt
         # engine-wide accumulators: plenum and behind-CMV pressures, exhaust enthalpy flow
         eacc[G_T] += dt
@@ -286,8 +327,8 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
         rho = q[ic, 0]
         u = q[ic, 1] / rho
         yc = q[ic, 3] / rho
-        rc, cvc = _r_cv(gas, yc)
-        eacc[G_P_CMV] += dt * (rc / cvc) * (q[ic, 2] - 0.5 * rho * u * u)
+        r_c, cv_c = _r_cv(gas, yc)
+        eacc[G_P_CMV] += dt * (r_c / cv_c) * (q[ic, 2] - 0.5 * rho * u * u)
         fe = int(par[E_EXH_FACE])
         eacc[G_M_EXH] += dt * face_flux[fe, 0]
         eacc[G_H_EXH] += dt * face_flux[fe, 2]

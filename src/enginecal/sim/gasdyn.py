@@ -125,6 +125,21 @@ last step's face pressure and residual slope). To measure::
     t0 = time.perf_counter(); n = run_until(net, st, st.t_s + 0.02)
     print(net.n_cells * n / (time.perf_counter() - t0), "cell-updates/s")
 
+numba reference counting. Every array a compiled function receives is reference counted
+(an atomic increment and decrement of its meminfo, ~20 cycles each, that also serialise the
+pipeline), and numba's pruning pass leaves most of those pairs in functions with loops and
+branches. In the engine that was ~40 % of the CPU time (perf: ~600 pairs per step from the
+per-cell and per-face helpers, the face solvers and the argument tuples). So the per-cell and
+per-face helpers are ``inline="always"`` (no call, one body), the network step's building
+blocks are called with their arrays by name (a Python call of more than 30 arguments is
+compiled as ``*args``, which numba cannot inline: `_engine_kernel.run_to_event` therefore
+calls the blocks of `advance` itself), and the kernels that only read and write arrays they are
+given, never allocate (`_connections` here, `_engine_kernel.run_to_event`, the two-zone RK4's
+helpers), are compiled with ``_nrt=False``: numba's (private, long-standing) flag for code
+without its runtime, where arrays are plain views and nothing is counted. A kernel with that
+flag that tried to allocate would fail to compile, loudly. The outputs are unchanged to the
+last printed digit (`benchmarks/bench_sim.py` prints them against the code before).
+
 Checked against (tests/sim/test_gasdyn.py, test_pipes.py, test_boundaries.py): the Sod shock tube
 against the exact Riemann solution (:mod:`enginecal.sim.riemann`); round-off conservation of mass
 and energy in closed pipes and in a closed network of every connection type; an open–closed
@@ -144,6 +159,16 @@ from numba import njit
 
 from enginecal.physics.turbulence import SUTHERLAND_C1_PA_S_PER_SQRT_K, SUTHERLAND_S_K
 from enginecal.physics.valves import orifice_mass_flow_kg_per_s
+
+#: Sources (relative to the enginecal package) whose numba functions and constants this
+#: module's compiled kernels (advance, max_time_step_s) inline. numba's ``cache=True`` keys
+#: a cached kernel on its own file's contents only: after an edit of one of these alone it
+#: would load the stale kernel. ``NUMBA_DEPENDENCY_SHA256`` is their hash
+#: (`enginecal.cache.numba_dependency_hash`); tests/sim/test_kernel_caches.py fails until it
+#: is updated (``python scripts/update_numba_hashes.py``), and updating it (an edit of this
+#: file) makes numba compile afresh.
+NUMBA_DEPENDENCIES = ("constants.py", "physics/turbulence.py", "physics/valves.py")
+NUMBA_DEPENDENCY_SHA256 = "836fbdaf359743a68e24e86ebaa05f3c29d04f2db257b1042c9d690389ed846f"
 
 # --------------------------------------------------------------------------------------------
 # Constants
@@ -205,7 +230,8 @@ NET_KERNEL_ARGS = (
     "jn_conn",
 )
 #: Names of the `NetworkState` arrays passed to the kernels, in order (w … rc are scratch;
-#: bc_slope holds the face solvers' warm-start slopes). The order is fixed: new arrays are
+#: bc_slope holds the face solvers' warm-start slopes, bc_p_prev the face pressures of the
+#: step before the last, for their extrapolated start). The order is fixed: new arrays are
 #: only ever appended.
 STATE_KERNEL_ARGS = (
     "q",
@@ -236,6 +262,7 @@ STATE_KERNEL_ARGS = (
     "bc_slope",
     "cell_wall",
     "wall_age",
+    "bc_p_prev",
 )
 _SCRATCH = ("w", "wl", "wr", "vol_acc", "work", "rc")
 #: Derived per-cell wall-term cache of `_update_cells`: saved by `to_arrays` (so that a
@@ -281,7 +308,7 @@ def perfect_gas(r_j_per_kg_k: float, gamma: float) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _r_cv(gas, y):
     """Gas constant and c_v [J/(kg K)] of a fresh/burned mixture with burned fraction y."""
     return gas[0] + y * (gas[2] - gas[0]), gas[1] + y * (gas[3] - gas[1])
@@ -381,7 +408,7 @@ def steady_heated_pipe_temperature_k(x_m, mdot_kg_per_s: float, t_in_k: float, t
     return t if x.ndim else float(t)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def hllc_flux(rl, ul, pl, yl, rr, ur, pr, yr, gas, out):
     """HLLC flux per unit area of the two-component Euler equations, written into out[0:4].
 
@@ -399,7 +426,7 @@ def hllc_flux(rl, ul, pl, yl, rr, ur, pr, yr, gas, out):
     _hllc(rl, ul, pl, yl, 1.0 + r_l / cv_l, rr, ur, pr, yr, 1.0 + r_r / cv_r, out)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _hllc(rl, ul, pl, yl, gl, rr, ur, pr, yr, gr, out):
     """`hllc_flux` with the two ratios of specific heats gl, gr given."""
     al = math.sqrt(gl * pl / rl)
@@ -563,7 +590,7 @@ _RTOL = 1e-20
 _ROUND = 1e-13
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rc_init(rc, k, step, x_min, x_max, slope):
     """Start a search; slope < 0: dr/dx estimate (e.g. the last step's) for a first Newton step."""
     for j in range(N_RC_COLS):
@@ -576,7 +603,7 @@ def _rc_init(rc, k, step, x_min, x_max, slope):
     rc[k, _SLOPE] = slope
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rc_slope(rc, k):
     """Secant slope dr/dx through the last two evaluated points (0 if unavailable)."""
     dx = rc[k, _XP] - rc[k, _XQ]
@@ -585,7 +612,7 @@ def _rc_slope(rc, k):
     return (rc[k, _RP] - rc[k, _RQ]) / dx
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rc_next(rc, k, x, r, xtol, rtol):
     """One step of a safeguarded secant / Illinois search for r(x) = 0, r non-increasing in x.
 
@@ -673,7 +700,7 @@ _W_RHO, _W_U, _W_P, _W_A, _W_G, _W_R, _W_CP, _W_Y, _W_AF = range(9)
 _W_MD, _W_UF, _W_PF, _W_H0, _W_YF, _W_TF, _W_T0, _W_FLAG = range(9, 17)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _load_end(work, row, rho, u_out, p, y, gas, area):
     r, cv = _r_cv(gas, y)
     g = 1.0 + r / cv
@@ -688,7 +715,7 @@ def _load_end(work, row, rho, u_out, p, y, gas, area):
     work[row, _W_AF] = area
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _outflow_face(work, row, p):
     """Evaluate the outflow face of end `row` at star pressure p; returns u_star.
 
@@ -710,7 +737,7 @@ def _outflow_face(work, row, p):
     return us
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inflow_face(work, row, us, p, t0, r, cp, y):
     """Store the inflow face of end `row`: gas (t0, r, cp, y) at pressure p, velocity us < 0."""
     tf = t0 - 0.5 * us * us / cp
@@ -734,7 +761,7 @@ def _sq(m):
     return m * abs(m)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_reservoir(work, rc, p_guess, a_out, a_in, p_r, t_r, g_r, r_r, cp_r, y_r, slope):
     """Face of a pipe end (work row 0) on a reservoir (p_r, t_r, gas g_r, r_r, cp_r, y_r).
 
@@ -777,7 +804,7 @@ def _solve_reservoir(work, rc, p_guess, a_out, a_in, p_r, t_r, g_r, r_r, cp_r, y
     return -_throat_velocity(work[0, _W_PF], p_r, t_r, t_r, g_r, r_r)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _closed_face(work, row):
     """Reflective wall at end `row`: zero flux, closed-form face pressure."""
     pf = _closed_star_pressure(
@@ -791,7 +818,7 @@ def _closed_face(work, row):
     return pf
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _downstream_pressure(work, rc, row, md, t0, r, cp, y, p_guess, p_stop, slope):
     """Face pressure of end `row` receiving the jet ṁ = md ≥ 0 with stagnation t0 (gas r, cp, y)."""
     scale = work[row, _W_RHO] * work[row, _W_A] * work[row, _W_AF]
@@ -822,7 +849,7 @@ def _downstream_pressure(work, rc, row, md, t0, r, cp, y, p_guess, p_stop, slope
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_pipe_pipe(work, rc, up, dn, a_t, p_guess_up, p_guess_dn, slope):
     """Orifice between two pipe ends, flow from end `up` to end `dn` (work rows).
 
@@ -877,7 +904,7 @@ def _solve_pipe_pipe(work, rc, up, dn, a_t, p_guess_up, p_guess_dn, slope):
                             g, r)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _junction_residual(work, nb, p, gas):
     """Σ and Σ|·| of the outward branch mass flows [kg/s] at junction pressure p (rows 0..nb−1).
 
@@ -925,7 +952,7 @@ def _junction_residual(work, nb, p, gas):
     return total, m_abs
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_junction(work, rc, nb, p_guess, gas, slope):
     """Common face pressure of a constant-pressure junction; conservative branch fluxes.
 
@@ -985,7 +1012,7 @@ def _van_leer(a, b):
     return 2.0 * a * b / (a + b)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _reconstruct(gas, pipe_cell0, pipe_ncell, pipe_dx_m, pipe_face0, cell_vol_m3, face_area_m2,
                  q, w, wl, wr, dt):
     """Primitives w = (ρ, u, p, Y, γ) and the MUSCL–Hancock predicted face values wl, wr."""
@@ -1054,7 +1081,7 @@ def _reconstruct(gas, pipe_cell0, pipe_ncell, pipe_dx_m, pipe_face0, cell_vol_m3
             wr[i, 3] = y + 0.5 * d_y + y_t
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _internal_fluxes(pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, w, wl, wr, face_flux):
     """HLLC fluxes (times the face area) on all faces inside the pipes (γ of each cell)."""
     for k in range(pipe_cell0.shape[0]):
@@ -1074,7 +1101,7 @@ def _internal_fluxes(pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, w, wl, wr
             out[3] *= area
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_heat_kind,
                   pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m, cell_vol_m3,
                   face_area_m2, q, w, wl, wr, face_flux, cell_wall, wall_age, dt):
@@ -1155,7 +1182,7 @@ def _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_h
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _load_pipe_end(work, row, k, side, pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, wl, wr,
                    gas):
     """Load the predicted face state of pipe k's end `side` into work row; (face, sign)."""
@@ -1170,7 +1197,7 @@ def _load_pipe_end(work, row, k, side, pipe_cell0, pipe_ncell, pipe_face0, face_
     return f, 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _store_face(work, row, face_flux, f, sgn):
     """Write the face flux (x direction, total) of the end in work row."""
     md = work[row, _W_MD]
@@ -1180,7 +1207,7 @@ def _store_face(work, row, face_flux, f, sgn):
     face_flux[f, 3] = sgn * md * work[row, _W_YF]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _vol_state(gas, vol, vol_v, j):
     """(p [Pa], T [K], Y [-], R, c_v [J/(kg K)]) of volume j."""
     m = vol[j, 0]
@@ -1191,10 +1218,22 @@ def _vol_state(gas, vol, vol_v, j):
 
 
 @njit(cache=True)
+def _extrapolated_guess(p_last, p_prev):
+    """Face-solver start: the last two steps' face pressures extrapolated linearly (the step is
+    constant within a bin of the engine's schedule), kept within a factor 2 of the last; the
+    last alone when there is no earlier one. Cuts the residual evaluations per step by ~1/6."""
+    if p_prev > 0.0 and p_last > 0.0:
+        p_x = 2.0 * p_last - p_prev
+        if 0.5 * p_last < p_x < 2.0 * p_last:
+            return p_x
+    return p_last
+
+
+@njit(cache=True, _nrt=False)
 def _connections(gas, pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, bc_type, bc_pipe, bc_side,
                  bc_vol, jn_first, jn_count, jn_conn, vol, vol_v, vol_active, bc_cda_in,
                  bc_cda_out, bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot, bc_mass, bc_mass_b, bc_u_jet,
-                 bc_p_face, face_flux, wl, wr, vol_acc, work, rc, bc_slope, dt):
+                 bc_p_face, face_flux, wl, wr, vol_acc, work, rc, bc_slope, bc_p_prev, dt):
     """All boundary faces: fluxes into the pipe-end faces, volume accumulators, records."""
     for j in range(vol_acc.shape[0]):
         vol_acc[j, 0] = 0.0
@@ -1338,7 +1377,9 @@ def _connections(gas, pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, bc_type,
             _closed_face(work, 0)
         else:
             r_r, cv_r = _r_cv(gas, y_r)
-            uj = _solve_reservoir(work, rc, bc_p_face[c, 0], a_out, a_in, p_r, t_r,
+            p_g = _extrapolated_guess(bc_p_face[c, 0], bc_p_prev[c])
+            bc_p_prev[c] = bc_p_face[c, 0]
+            uj = _solve_reservoir(work, rc, p_g, a_out, a_in, p_r, t_r,
                                   1.0 + r_r / cv_r, r_r, r_r + cv_r, y_r, bc_slope[c, 0])
             s_new = _rc_slope(rc, 0)
             if s_new < 0.0:
@@ -1362,7 +1403,10 @@ def _connections(gas, pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, bc_type,
             c = jn_conn[b0 + b]
             _load_pipe_end(work, b, bc_pipe[c, 0], bc_side[c, 0], pipe_cell0, pipe_ncell,
                            pipe_face0, face_area_m2, wl, wr, gas)
-        _solve_junction(work, rc, nb, bc_p_face[jn_conn[b0], 0], gas, bc_slope[jn_conn[b0]])
+        c0 = jn_conn[b0]
+        p_g = _extrapolated_guess(bc_p_face[c0, 0], bc_p_prev[c0])
+        bc_p_prev[c0] = bc_p_face[c0, 0]
+        _solve_junction(work, rc, nb, p_g, gas, bc_slope[c0])
         for b in range(nb):
             c = jn_conn[b0 + b]
             k = bc_pipe[c, 0]
@@ -1381,7 +1425,7 @@ def _connections(gas, pipe_cell0, pipe_ncell, pipe_face0, face_area_m2, bc_type,
             bc_p_face[c, 0] = work[b, _W_PF]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _update_volumes(gas, vol, vol_v, vol_dvdt, vol_active, vol_fixed, vol_q_loss_w, vol_acc, dt):
     for j in range(vol.shape[0]):
         if vol_active[j] and not vol_fixed[j]:
@@ -1402,7 +1446,8 @@ def advance(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_wall_k, p
             face_area_m2, bc_type, bc_pipe, bc_side, bc_vol, jn_first, jn_count, jn_conn,
             q, vol, vol_v, vol_dvdt, vol_active, vol_fixed, vol_q_loss_w, bc_cda_in, bc_cda_out,
             bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot, bc_mass, bc_mass_b, bc_u_jet, bc_p_face,
-            face_flux, time_s, w, wl, wr, vol_acc, work, rc, bc_slope, cell_wall, wall_age, dt_s):
+            face_flux, time_s, w, wl, wr, vol_acc, work, rc, bc_slope, cell_wall, wall_age,
+            bc_p_prev, dt_s):
     """Advance the whole network (pipes, connections, volumes) by one explicit step dt_s [s].
 
     Arguments: the arrays named in `NET_KERNEL_ARGS` then `STATE_KERNEL_ARGS` (use
@@ -1423,7 +1468,7 @@ def advance(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_wall_k, p
                  bc_side, bc_vol, jn_first, jn_count, jn_conn, vol, vol_v, vol_active,
                  bc_cda_in, bc_cda_out, bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot, bc_mass,
                  bc_mass_b, bc_u_jet, bc_p_face, face_flux, wl, wr, vol_acc, work, rc, bc_slope,
-                 dt_s)
+                 bc_p_prev, dt_s)
     _update_cells(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_t_wall_k, pipe_heat_kind,
                   pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m,
                   cell_vol_m3, face_area_m2, q, w, wl, wr, face_flux, cell_wall, wall_age, dt_s)
@@ -1439,7 +1484,7 @@ def max_time_step_s(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_w
                     jn_first, jn_count, jn_conn, q, vol, vol_v, vol_dvdt, vol_active, vol_fixed,
                     vol_q_loss_w, bc_cda_in, bc_cda_out, bc_p_amb, bc_t_amb, bc_y_amb, bc_mdot,
                     bc_mass, bc_mass_b, bc_u_jet, bc_p_face, face_flux, time_s, w, wl, wr,
-                    vol_acc, work, rc, bc_slope, cell_wall, wall_age, cfl):
+                    vol_acc, work, rc, bc_slope, cell_wall, wall_age, bc_p_prev, cfl):
     """Largest stable time step [s] of the network for the Courant number cfl [-] (e.g. 0.8).
 
     Δt = cfl / max(max_cells (|u| + a)/Δx, max_volumes Σ_c Y_c a_j / V_j): the CFL limit of the
@@ -1456,6 +1501,16 @@ def max_time_step_s(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_w
     small volume, stable conservative runs at that limit, and the δp ≤ 1e-4 p limit cycle of
     two small volumes through a large orifice (tests/sim/test_boundaries.py).
     """
+    return _time_step(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, face_area_m2, bc_type,
+                      bc_pipe, bc_side, bc_vol, q, vol, vol_v, vol_active, vol_fixed, bc_cda_in,
+                      bc_cda_out, vol_acc, cfl)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _time_step(gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, face_area_m2, bc_type, bc_pipe,
+               bc_side, bc_vol, q, vol, vol_v, vol_active, vol_fixed, bc_cda_in, bc_cda_out,
+               vol_acc, cfl):
+    """`max_time_step_s` on the arrays it reads (≤ 30 arguments: inlinable, see advance)."""
     inv = 0.0
     for k in range(pipe_cell0.shape[0]):
         c0 = pipe_cell0[k]
@@ -1758,6 +1813,7 @@ class NetworkState:
     bc_slope: np.ndarray
     cell_wall: np.ndarray
     wall_age: np.ndarray
+    bc_p_prev: np.ndarray
 
     def __getattr__(self, name):
         alias = _STATE_UNITS.get(name)
@@ -1789,12 +1845,14 @@ class NetworkState:
         """State from a dict made by `to_arrays` (or an ``np.load`` archive); scratch rebuilt."""
         kw = {}
         for f in fields(cls):
-            if f.name in _SCRATCH or f.name in _CACHE or f.name == "bc_slope":
+            if f.name in _SCRATCH or f.name in _CACHE or f.name in ("bc_slope", "bc_p_prev"):
                 continue
             kw[f.name] = np.ascontiguousarray(arrays[f.name]).copy()
         n_c = kw["bc_mdot"].shape[0]
         kw["bc_slope"] = (np.ascontiguousarray(arrays["bc_slope"]).copy()
                           if "bc_slope" in arrays else np.zeros((n_c, 2)))
+        kw["bc_p_prev"] = (np.ascontiguousarray(arrays["bc_p_prev"]).copy()
+                           if "bc_p_prev" in arrays else np.zeros(n_c))
         kw.update(_scratch(kw["q"].shape[0], kw["vol"].shape[0], kw["bc_mdot"].shape[0]))
         if all(name in arrays for name in _CACHE):
             for name in _CACHE:
@@ -2105,6 +2163,7 @@ class NetworkBuilder:
             time_s=np.zeros(1),
             **_scratch(n_cells, n_v, n_c),
             bc_slope=np.zeros((n_c, 2)),
+            bc_p_prev=np.zeros(n_c),
         )
         return net, state
 
