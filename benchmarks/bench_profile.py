@@ -444,7 +444,7 @@ def profile_point(eng: Engine, name: str, op: OperatingPoint, repeat: int, sampl
 
     def on_sample(theta, a):
         d = dict(zip(_RTE_PARAMS, a, strict=True))
-        dt_cfl = EK.max_time_step_packed(d["net_args"], d["state_args"], d["par"][EK.E_CFL])
+        dt_cfl = G.max_time_step_packed(d["net_args"], d["state_args"], d["par"][EK.E_CFL])
         k = round(theta / sample_deg)
         snap = {"theta": theta, "dt_cfl": dt_cfl, "k": k}
         if k % every == 0:

@@ -801,17 +801,28 @@ class UnburnedMixture(GasMixture):
         fresh = 1.0 - self.x_res
         y_fuel = fresh * self.fuel_air_ratio / (1.0 + self.fuel_air_ratio)
         add(self.fuel, y_fuel)
-        air = air_mixture()
-        for k, v in air.mass_fractions.items():
+        for k, v in _air_mass_fractions():
             add(k, (fresh - y_fuel) * v)
         if self.x_res > 0.0:
-            res = GasMixture.from_mole_fractions(
-                {k: v for k, v in frozen_residual_mole_fractions(phi, n_c, n_h).items() if v > 0}
-            )
-            for k, v in res.mass_fractions.items():
+            for k, v in _residual_mass_fractions(self.phi, n_c, n_h):
                 add(k, self.x_res * v)
         self.fuel_mass_fraction = y_fuel
         super().__init__(y)
+
+
+@cache
+def _air_mass_fractions() -> tuple[tuple[str, float], ...]:
+    """Default air's mass fractions, computed once (an engine builds thousands of charges)."""
+    return tuple(air_mixture().mass_fractions.items())
+
+
+@cache
+def _residual_mass_fractions(phi: float, n_c: float, n_h: float) -> tuple[tuple[str, float], ...]:
+    """Mass fractions of `frozen_residual_mole_fractions` (phi, n_c, n_h), computed once per
+    mixture (the same numbers as building the GasMixture each time)."""
+    res = GasMixture.from_mole_fractions(
+        {k: v for k, v in frozen_residual_mole_fractions(phi, n_c, n_h).items() if v > 0})
+    return tuple(res.mass_fractions.items())
 
 
 # --------------------------------------------------------------------------------------------

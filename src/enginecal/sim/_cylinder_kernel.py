@@ -69,7 +69,7 @@ from enginecal.physics.turbulence import (
 NUMBA_DEPENDENCIES = ("constants.py", "physics/flame_geometry.py", "physics/flame_speed.py",
                        "physics/heat_transfer.py", "physics/kinematics.py", "physics/nox.py",
                        "physics/thermo.py", "physics/turbulence.py")
-NUMBA_DEPENDENCY_SHA256 = "10e0fa6e088175b1cf378b43ef10479cddbfae269d55bf7f11a890440b6edeb5"
+NUMBA_DEPENDENCY_SHA256 = "ee65f4bc8df0b77ec018361cda7c41ecb5b5e02323816f0935b6716e67e84751"
 
 N_STATE = 9
 IY_U, IY_SU, IY_MB, IY_ME, IY_KM, IY_KT, IY_NO, IY_W, IY_Q = range(N_STATE)
