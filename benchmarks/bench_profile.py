@@ -43,25 +43,21 @@ wall; the CPU/wall ratio of the runs is printed as the load indicator. ~1–2 mi
 
 What the profile says
 ---------------------
-(CPU time, one run on the loaded 2-core machine, idle / 2000 rpm 200 kPa / 3000 rpm 500 kPa /
-6000 rpm WOT; shares move by a few points from run to run.) A converged cycle costs
-249 / 106 / 85 / 54 ms, in proportion to its 6224 / 2344 / 1820 / 1025 fixed steps: the kernel is
-90–97 % of it at 156–172 ns per cell-step (209 cells, 33–36 µs per step). Inside a step the pipes
-take 32–54 % of the cycle, and the wall friction + heat terms alone (6.5–9.7 µs per step) are
-~24 % of the kernel, more per cell than the HLLC flux per face; boundaries take 20–26 %, where the
-7 direct pipe–volume ends cost more than the 8 valves. The closed cycles are a constant ~22 ms
-per cycle (9 % at idle, 37 % at 6000 rpm). Python is ~1.5 ms per cycle plus ~15 ms per point,
-with no work per step and no recompiles. The cycle count multiplies all of this: 18 / 5 / 9 / 6
-cycles from cold (4 at least), 3–4 warm. Speed-ups it points at: (1) fewer cycles: the cold
-start presets the intake with η_v = 0.7 assumed (33 kPa MAP at idle against 51 kPa converged);
-preset at the converged MAP, the points take 6 / 5 / 6 / 6 cycles (3× fewer at idle), so a better
-MAP guess, or extrapolating the slow plenum mode (its change shrinks ~0.7× per cycle), comes
-first; (2) a larger step: the fixed step is 0.9 × the smallest CFL step of the cold first
-cycle, i.e. 80–93 % of the converged cycle's smallest and 66–77 % of its median; a crank-angle
-step schedule at the last cycle's local CFL step (the same every cycle) would need ~22–31 % fewer
-steps (an estimate); (3) less work per cell-step: updating the wall terms every few steps
-(~20 %), skipping the CFL scan while the fixed step holds (~3 %), and a coarser closed-cycle
-step at high speed.
+(CPU time, one run on the 2-core machine at load ~1.5, idle / 2000 rpm 200 kPa; shares move by
+a few points from run to run.) A converged cycle costs 100 / 38 ms (before issue 16's speed
+work: 249 / 106) for its 5447 / 1995 scheduled steps (6224 / 2344 fixed steps before): the
+kernel is 90–95 % of it at 74–81 ns per cell-step (209 cells, 15.5–17 µs per step; 156–172 ns
+before). Inside a step the pipes take ~40–47 % (MUSCL–Hancock 2.4 µs, HLLC 3.2 µs, cell update
+with the cached wall terms 3.0 µs), the boundaries ~17–19 % (3.8 µs: 7 pipe–volume ends
+1.5 µs, 8 valves 1.3 µs), the CFL scan 1.1 µs, the loop, accumulators and events ~2.8 µs
+(estimated by difference). The closed cycles are ~1.9–2.2 ms each (of which the RK4 at 0.4°
+1.2 ms; Python set-up and summary the rest), ~8 ms per cycle. Python outside the closed
+cycles is ~1 ms per cycle plus ~10 ms per point, with no work per step and no recompiles. The
+cycle count multiplies all of this: 18 / 5 / 9 / 6 cycles from cold for the four bench points
+(4 at least), 3–4 warm. What is left (docs/physics.md §16.5): the cycle count at the
+throttled points (idle 18, 3000 rpm 9: the manifold filling and the exhaust side's warm-up;
+an Aitken jump of the MAP made the settling test stop early), the HLLC's divisions, the CFL
+scan (its primitives could come from the reconstruction's), and the closed cycle's Python.
 """
 
 from __future__ import annotations
@@ -552,8 +548,12 @@ def print_network(eng: Engine) -> None:
           f"{net.n_faces} faces, {net.n_conn} connections "
           f"({', '.join(f'{v} {k}' for k, v in cnt.items())}), {len(net.vol_names)} volumes "
           f"({', '.join(net.vol_names)})")
-    print(f"numerics: target dx {opt.cell_length_m} m, CFL {opt.cfl}; cycle 1 on the CFL step, "
-          f"then a fixed step = {opt.fixed_step_factor} x the smallest CFL step of cycle 1; "
+    step = (f"cold start: cycles 1-2 on the CFL step, then each {opt.step_bin_deg:g}-deg bin in "
+            f"equal steps <= {opt.fixed_step_factor} x its smallest CFL step (the schedule)"
+            if opt.step_bin_deg > 0 else
+            f"cycle 1 on the CFL step, then a fixed step = {opt.fixed_step_factor} x the "
+            f"smallest CFL step of cycle 1")
+    print(f"numerics: target dx {opt.cell_length_m} m, CFL {opt.cfl}; {step}; "
           f"closed cycle RK4 at {opt.step_deg} deg")
     print(f"convergence: net IMEP (floor {_SETTLE_FLOOR['imep_net_kpa']:g} kPa), residual "
           f"fraction and vol. eff. each change by < {opt.tolerance:g} (relative) over the last "
@@ -585,15 +585,15 @@ def print_point(eng: Engine, p: dict, a: dict, blocks: dict, groups: dict) -> No
     dt_fixed = float(sol.warm_start["dt_fixed_s"])
     deg = 6.0 * rpm * dt_fixed
     note = "" if p["steps_same_run"] else " (re-run converged in other cycles)"
-    print(f"  steps per cycle: {steps}{note}; fixed step {1e6 * dt_fixed:.2f} us = {deg:.3f} deg"
-          f" -> {720.0 / deg:.0f} steps/cycle (a warm-started run re-derives it from its own "
-          f"first cycle: {1e6 * p['warm_dt_fixed']:.2f} us)")
+    print(f"  steps per cycle: {steps}{note}; smallest step {1e6 * dt_fixed:.2f} us = "
+          f"{deg:.3f} deg (a warm-started run re-derives its steps from its own first cycle: "
+          f"smallest {1e6 * p['warm_dt_fixed']:.2f} us)")
     dts = np.array([s["dt_cfl"] for s in p["samples"]])
     sched = float(np.sum(720.0 / len(dts) / (6.0 * rpm * dts)))
     print(f"  CFL step over the converged cycle ({len(dts)} samples): min {1e6 * dts.min():.2f},"
-          f" median {1e6 * np.median(dts):.2f}, max {1e6 * dts.max():.2f} us; below the fixed "
-          f"step at {np.sum(dts < dt_fixed)} samples; steps at the local CFL step ~{sched:.0f} "
-          f"({100 * (1 - sched / a['steps_conv']):.0f} % fewer than now)")
+          f" median {1e6 * np.median(dts):.2f}, max {1e6 * dts.max():.2f} us; below the "
+          f"smallest step at {np.sum(dts < dt_fixed)} samples; steps at exactly the local CFL "
+          f"step ~{sched:.0f} ({100 * (1 - sched / a['steps_conv']):.0f} % fewer than now)")
     k_ms = a["kernel_ms"]
     cell_ns = 1e9 * k_ms / 1e3 / (a["steps_conv"] * net.n_cells)
     print(f"  kernel per converged cycle: {k_ms:.1f} ms = {1e3 * k_ms / a['steps_conv']:.1f} us"
