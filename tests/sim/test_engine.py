@@ -394,3 +394,35 @@ def test_bad_simulation_options_are_one_line_errors(kw, field):
     with pytest.raises(ValueError, match=f"^{field}: ") as exc:
         SimulationOptions(**kw)
     assert "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("throttle_dia_cm", [0.5747462513371039, 0.65])
+def test_light_load_points_that_blew_up_from_a_near_vacuum_start_now_run(engine,
+                                                                            throttle_dia_cm):
+    """A MAF-plan point (3653 rpm, blocked CMV, 95.8 kPa ambient) went NaN in its first cycle:
+    the η_v = 0.7 guess put the intake at 7.9 kPa against its periodic ~15 kPa, and the first
+    overlap's backflow blew the explicit solution up. With the cold-start floor of 0.15 p_amb
+    (`Engine.COLD_START_MAP_FLOOR`) it runs to finite, physical outputs: MAP 15–20 kPa and
+    negative BMEP, a misfiring light load that does not settle within 25 cycles from any
+    start (like the 4925 rpm point of docs/physics.md §16.4)."""
+    op = OperatingPoint(rpm=3652.545998951861, icl_atdc=121.6328251212035,
+                        ecl_btdc=91.40808866670797, throttle_dia_cm=throttle_dia_cm,
+                        p_amb_kpa=95.79332443785238, cmv="blocked", spark_btdc=30.0)
+    assert engine.estimate_map_pa(op) < 0.11 * op.p_amb_kpa * 1e3  # the guess is that low
+    o = engine.simulate(op).outputs
+    assert all(np.isfinite(float(o[k])) for k in ("bmep_kpa", "map_kpa", "vol_eff",
+                                                  "residual_fraction", "exhaust_temp_k"))
+    assert 12.0 < o["map_kpa"] < 22.0
+    assert 0.0 < o["vol_eff"] < 0.2
+
+
+def test_a_non_finite_trapped_state_is_a_one_line_numerical_error(engine):
+    """Should the 1-D solution ever go non-finite, IVC reports it in one line as a numerical
+    failure (FloatingPointError), not as a 5-line validation error of the IVC state that the
+    CLI would take for a user's input error."""
+    state = engine._initial_state.copy()
+    state.vol[engine._cyl_vols[0]] = np.nan
+    kk = np.zeros((engine.spec.geometry.n_cylinders, 2))
+    with pytest.raises(FloatingPointError, match="non-finite") as exc:
+        engine._close_cylinder(state, kk, 0, 580.0, 2000.0, 30.0, "unblocked", 111.0, 1.0)
+    assert "\n" not in str(exc.value) and not isinstance(exc.value, ValueError)

@@ -323,6 +323,16 @@ class Engine:
 
     COLD_START_VOL_EFF = 0.7
     """η_v assumed by the cold start's MAP estimate (`estimate_map_pa`) [-]."""
+    COLD_START_MAP_FLOOR = 0.15
+    """Floor of the cold start's intake pressure, as a fraction of p_amb [-]. At light load
+    the η_v = 0.7 guess puts the intake far below its periodic pressure (the manifold η_v
+    there is ~0.4: 7.9 kPa guessed against ~15 kPa settled at 3650 rpm, 0.57 cm, blocked
+    CMV), and the first valve overlap's backflow into that near-vacuum blew the explicit 1-D
+    solution up (NaN) at some such points (0.57, 0.65 and 0.70 cm there, any spark; the code
+    before issue 16 too). Floored at 0.12 p_amb the 0.70 cm point still failed; at 0.15 none
+    does, and the 14 sample points of docs/physics.md §16.4 start as before (a floor of 0.2
+    would lift the 4958 rpm / 0.92 cm start above its periodic 19.3 kPa and take it from 6
+    to 15 cycles). tests/sim/test_engine.py."""
 
     def estimate_map_pa(self, op: OperatingPoint, vol_eff: float = COLD_START_VOL_EFF) -> float:
         """Steady manifold pressure [Pa] where the throttle flow equals the engine's demand.
@@ -356,14 +366,15 @@ class Engine:
         return vol_eff * self.spec.geometry.displacement_m3 * op.rpm / 120.0 / (r * op.t_amb_k)
 
     def _preset_intake_pressure(self, state: NetworkState, op: OperatingPoint) -> None:
-        """Cold start: plenum, runners, ports and open cylinders at the estimated MAP.
+        """Cold start: plenum, runners, ports and open cylinders at the estimated MAP (at least
+        ``COLD_START_MAP_FLOOR`` × p_amb).
 
         The inlet duct and the air box: at ambient temperature, or with
         ``SimulationOptions.preset_inlet_temperature`` at their steady heated temperatures
         (`_preset_inlet_temperatures`), and the plenum, runners and ports then at the air
         box's.
         """
-        p = self.estimate_map_pa(op)
+        p = max(self.estimate_map_pa(op), self.COLD_START_MAP_FLOOR * op.p_amb_kpa * 1e3)
         gas = self.network.gas
         r, cv = gas[0], gas[1]
         preset = self.options.preset_inlet_temperature
@@ -482,6 +493,12 @@ class Engine:
         t_k = u_int / (m * cv)
         p = m * r * t_k / state.vol_v[j]
         x_res = float(min(max(y, 0.0), 0.59))
+        if not (math.isfinite(p) and math.isfinite(t_k) and m > 0.0
+                and math.isfinite(kk[c, 0]) and math.isfinite(kk[c, 1])):
+            raise FloatingPointError(
+                f"simulate: the 1-D solution became non-finite before cylinder {c + 1}'s IVC "
+                f"(rpm {rpm:g}, trapped p {p:g} Pa, T {t_k:g} K): a numerical failure of the "
+                "gas dynamics at this point, not an input error")
         ivc_state = IVCState(
             p_pa=p, t_k=t_k, residual_fraction=x_res, phi=phi,
             mean_flow_velocity_m_per_s=math.sqrt(2.0 * max(kk[c, 0], 0.0) / m),
