@@ -313,6 +313,9 @@ class ClosedCylinder:
     def __init__(self, spec: EngineSpec, flame_table: FlameTable | None = None) -> None:
         self.spec = spec
         self.chamber = Chamber.from_spec(spec)
+        # head, liner and piston areas at TDC [m²] (the chamber is frozen): every closed cycle
+        # needs the head and piston ones
+        self._areas_tdc_m2 = tuple(float(a) for a in self.chamber.surface_areas_m2(0.0))
         if flame_table is None:  # built once per chamber, then read from the disk cache
             from enginecal.cache import cached_flame_table
 
@@ -436,7 +439,7 @@ class ClosedCylinder:
 
         v0 = float(self.chamber_volume(theta0))
         mass = ivc.p_pa * v0 / (r_u * ivc.t_k)
-        heads, _liner, piston = self.chamber.surface_areas_m2(0.0)
+        heads, _liner, piston = self._areas_tdc_m2
         cm_value = c_m if c_m is not None else (
             comb.c_m_blocked if cmv == "blocked" else comb.c_m_unblocked
         )
@@ -525,6 +528,9 @@ class ClosedCylinder:
         """Cylinder volume [m³] at crank angle θ [deg] (slider-crank, physics.kinematics)."""
         g = self.spec.geometry
         th = np.radians(np.asarray(theta_deg, dtype=float))
+        if th.ndim == 0:  # one angle (every closed cycle's start): no np.vectorize set-up
+            return np.asarray(K.cylinder_volume_m3(float(th), g.bore_m, g.stroke_m, g.conrod_m,
+                                                   g.compression_ratio))
         return np.vectorize(K.cylinder_volume_m3)(
             th, g.bore_m, g.stroke_m, g.conrod_m, g.compression_ratio
         )
