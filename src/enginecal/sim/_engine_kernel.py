@@ -221,7 +221,7 @@ def run_to_event(net_args, state_args, par, cyl_i, cyl_f, kk, acc, eacc, th_tab,
     # (inline="always"), so passing them costs no reference counting per step. Before, the
     # tuples were unpacked into non-inlined calls at every step, and numba's atomic
     # incref/decref of ~600 arrays per step took ~40 % of the engine's CPU time (perf).
-    # The names follow gasdyn.NET_KERNEL_ARGS / STATE_KERNEL_ARGS (tests/sim/test_engine.py).
+    # The names follow gasdyn.NET_KERNEL_ARGS / STATE_KERNEL_ARGS (tests/sim/test_kernel_caches.py).
     (
         gas, pipe_cell0, pipe_ncell, pipe_face0, pipe_dx_m, pipe_t_wall_k, pipe_heat_kind,
         pipe_heat_mult, pipe_friction_mult, pipe_roughness_m, cell_dia_m, cell_vol_m3,
