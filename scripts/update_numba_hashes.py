@@ -14,16 +14,16 @@ import ast
 import re
 from pathlib import Path
 
-from enginecal.cache import numba_dependency_hash
+from enginecal.cache import NUMBA_KERNEL_MODULES, numba_dependency_hash
 
-MODULES = ("sim/gasdyn.py", "sim/_engine_kernel.py", "sim/_cylinder_kernel.py")
-ROOT = Path(__file__).resolve().parents[1] / "src" / "enginecal"
+ROOT = Path(__file__).resolve().parents[1] / "src"
 _DEPS = re.compile(r"^NUMBA_DEPENDENCIES = (\([^)]*\))", re.M)
 _HASH = re.compile(r'^NUMBA_DEPENDENCY_SHA256 = "[0-9a-f]*"', re.M)
 
 
 def main() -> None:
-    for rel in MODULES:
+    for module in NUMBA_KERNEL_MODULES:  # in dependency order
+        rel = module.replace(".", "/") + ".py"
         path = ROOT / rel
         text = path.read_text()
         deps = ast.literal_eval(_DEPS.search(text).group(1))

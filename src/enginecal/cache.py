@@ -69,6 +69,13 @@ def _source_hash(module: str) -> str:
     return hashlib.sha256(Path(mod.__file__).read_bytes()).hexdigest()
 
 
+#: The compiled kernel modules that record ``NUMBA_DEPENDENCIES`` / ``NUMBA_DEPENDENCY_SHA256``,
+#: in dependency order (the engine kernel inlines gasdyn, whose record is part of its hash):
+#: checked by tests/sim/test_kernel_caches.py, rewritten by scripts/update_numba_hashes.py.
+NUMBA_KERNEL_MODULES = ("enginecal.sim.gasdyn", "enginecal.sim._engine_kernel",
+                        "enginecal.sim._cylinder_kernel")
+
+
 def numba_dependency_hash(dependencies: Sequence[str]) -> str:
     """SHA-256 over the named package sources (paths relative to the enginecal package, taken
     sorted, each path then its bytes): the ``NUMBA_DEPENDENCY_SHA256`` a compiled kernel module

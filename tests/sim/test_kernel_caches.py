@@ -9,11 +9,10 @@ import importlib
 
 import pytest
 
-from enginecal.cache import numba_dependency_hash
+from enginecal.cache import NUMBA_KERNEL_MODULES, numba_dependency_hash
 
 
-@pytest.mark.parametrize("module", ["enginecal.sim.gasdyn", "enginecal.sim._engine_kernel",
-                                    "enginecal.sim._cylinder_kernel"])
+@pytest.mark.parametrize("module", NUMBA_KERNEL_MODULES)
 def test_numba_dependency_hash_is_current(module):
     mod = importlib.import_module(module)
     now = numba_dependency_hash(mod.NUMBA_DEPENDENCIES)

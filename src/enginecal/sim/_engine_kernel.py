@@ -55,7 +55,7 @@ from enginecal.sim.gasdyn import (
 #: file) makes numba compile afresh.
 NUMBA_DEPENDENCIES = ("constants.py", "physics/heat_transfer.py", "physics/kinematics.py",
                        "physics/turbulence.py", "physics/valves.py", "sim/gasdyn.py")
-NUMBA_DEPENDENCY_SHA256 = "fff19544b919309afb1ba5ffc2f8c28892b5c85175d4aabea1283ddd5a3f6484"
+NUMBA_DEPENDENCY_SHA256 = "ee0a6e1e7d9a78418d1790289736359fd13dea6e5eab6b8a39e522328034bbd9"
 
 (
     E_BORE,

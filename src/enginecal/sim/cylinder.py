@@ -313,9 +313,9 @@ class ClosedCylinder:
     def __init__(self, spec: EngineSpec, flame_table: FlameTable | None = None) -> None:
         self.spec = spec
         self.chamber = Chamber.from_spec(spec)
-        # head, liner and piston areas at TDC [m²] (the chamber is frozen): every closed cycle
-        # needs the head and piston ones
-        self._areas_tdc_m2 = tuple(float(a) for a in self.chamber.surface_areas_m2(0.0))
+        #: head, liner and piston areas at TDC [m²], computed once (the chamber is frozen; every
+        #: closed cycle and the engine's gas-exchange heat loss need them)
+        self.tdc_areas_m2 = tuple(float(a) for a in self.chamber.surface_areas_m2(0.0))
         if flame_table is None:  # built once per chamber, then read from the disk cache
             from enginecal.cache import cached_flame_table
 
@@ -439,7 +439,7 @@ class ClosedCylinder:
 
         v0 = float(self.chamber_volume(theta0))
         mass = ivc.p_pa * v0 / (r_u * ivc.t_k)
-        heads, _liner, piston = self._areas_tdc_m2
+        heads, _liner, piston = self.tdc_areas_m2
         cm_value = c_m if c_m is not None else (
             comb.c_m_blocked if cmv == "blocked" else comb.c_m_unblocked
         )

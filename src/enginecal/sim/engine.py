@@ -77,6 +77,11 @@ class SimulationOptions:
     (docs/physics.md §16.4: BMEP 0.5–1.9 % high at part load from ambient, 0.02–0.27 % at most
     points preset); the default follows the bundled data's rebuild (issue 16 item 6)."""
 
+    @property
+    def n_step_bins(self) -> int:
+        """Crank-angle bins of the step schedule per engine cycle (0: one fixed step)."""
+        return round(720.0 / self.step_bin_deg) if self.step_bin_deg > 0.0 else 0
+
     def __post_init__(self) -> None:
         n_bins = 720.0 / self.step_bin_deg if self.step_bin_deg > 0.0 else 0.0
         if self.step_bin_deg < 0.0 or abs(n_bins - round(n_bins)) > 1e-9:
@@ -455,7 +460,7 @@ class Engine:
         g = spec.geometry
         opt = self.options
         ht = spec.heat_transfer
-        heads, _l, piston = self.cylinder.chamber.surface_areas_m2(0.0)
+        heads, _l, piston = self.cylinder.tdc_areas_m2
         par = np.zeros(EK.N_EP)
         par[EK.E_BORE] = g.bore_m
         par[EK.E_STROKE] = g.stroke_m
@@ -626,7 +631,7 @@ class Engine:
         last_closed: dict[int, tuple] = {}
         cfl_capped = 0
         cycle_start = math.floor(theta / 720.0 + 1e-9) * 720.0
-        n_bins = round(720.0 / opt.step_bin_deg) if opt.step_bin_deg > 0.0 else 0
+        n_bins = opt.n_step_bins
         sched = _StepSchedule(n_bins, op.rpm, opt.fixed_step_factor)
         for n in range(opt.max_cycles):
             acc = np.zeros((n_c, EK.N_ACC))
@@ -667,7 +672,7 @@ class Engine:
             # the schedule from the first recorded cycle on (a cold start's first cycle runs
             # on the CFL step and its waves are not yet the engine's: its smallest CFL step is
             # ~11 % below the settled cycle's), then only ever refined
-            if n_bins and (sched.built or n >= 1 or warm_start is not None):
+            if n_bins and (n >= 1 or warm_start is not None):
                 sched.update()
             if len(closed_this) < n_c:  # first partial cycle after a cold start
                 last_closed.update(closed_this)

@@ -265,13 +265,11 @@ STATE_KERNEL_ARGS = (
     "bc_p_prev",
 )
 _SCRATCH = ("w", "wl", "wr", "vol_acc", "work", "rc")
-#: Derived per-cell wall-term cache of `_update_cells`: saved by `to_arrays` (so that a
-#: saved state goes on bit for bit), rebuilt at the next step when an older save lacks it
-_CACHE = ("cell_wall", "wall_age")
 #: The wall terms' transcendental parts (viscosity, turbulent friction factor, Nusselt number)
 #: are refreshed every this many steps and held in between (`_update_cells`); the terms
-#: themselves follow ρ, u and T every step. At 4 the settled engine outputs move by < 0.05 %
-#: (docs/physics.md §16.5) and a step is ~15 % cheaper.
+#: themselves follow ρ, u and T every step. At 4 against 1, the settled engine outputs of 13
+#: sample points moved by ≤ 0.04 % (BMEP) and ≤ 0.42 % (NOx), and the points ran 1.12× faster
+#: (docs/physics.md §16.5).
 WALL_REFRESH_STEPS = 4
 N_WORK_COLS = 17
 
@@ -1843,20 +1841,17 @@ class NetworkState:
     @classmethod
     def from_arrays(cls, arrays) -> NetworkState:
         """State from a dict made by `to_arrays` (or an ``np.load`` archive); scratch rebuilt."""
+        n_cells, n_c = len(arrays["q"]), len(arrays["bc_mdot"])
+        fresh = _warm_start(n_cells, n_c)  # what an older save may lack
         kw = {}
         for f in fields(cls):
-            if f.name in _SCRATCH or f.name in _CACHE or f.name in ("bc_slope", "bc_p_prev"):
+            if f.name in _SCRATCH:
                 continue
-            kw[f.name] = np.ascontiguousarray(arrays[f.name]).copy()
-        n_c = kw["bc_mdot"].shape[0]
-        kw["bc_slope"] = (np.ascontiguousarray(arrays["bc_slope"]).copy()
-                          if "bc_slope" in arrays else np.zeros((n_c, 2)))
-        kw["bc_p_prev"] = (np.ascontiguousarray(arrays["bc_p_prev"]).copy()
-                           if "bc_p_prev" in arrays else np.zeros(n_c))
-        kw.update(_scratch(kw["q"].shape[0], kw["vol"].shape[0], kw["bc_mdot"].shape[0]))
-        if all(name in arrays for name in _CACHE):
-            for name in _CACHE:
-                kw[name] = np.ascontiguousarray(arrays[name]).copy()
+            if f.name in arrays or f.name not in fresh:
+                kw[f.name] = np.ascontiguousarray(arrays[f.name]).copy()
+            else:
+                kw[f.name] = fresh[f.name]
+        kw.update(_scratch(n_cells, len(arrays["vol"]), n_c))
         return cls(**kw)
 
 
@@ -1868,9 +1863,19 @@ def _scratch(n_cells: int, n_vol: int, n_conn: int) -> dict[str, np.ndarray]:
         "vol_acc": np.zeros((n_vol, 4)),
         "work": np.zeros((max(3, n_conn), N_WORK_COLS)),
         "rc": np.zeros((3, N_RC_COLS)),
-        # not scratch, but derived: rebuilt at the first step (wall_age 0)
+    }
+
+
+def _warm_start(n_cells: int, n_conn: int) -> dict[str, np.ndarray]:
+    """The state's warm starts as a fresh network has them: no face-solver slope, no earlier
+    face pressure, the wall-term cache empty (rebuilt at the first step: wall_age 0). Saved
+    by `NetworkState.to_arrays` so that a saved state goes on bit for bit; an older save
+    without them starts from these."""
+    return {
+        "bc_slope": np.zeros((n_conn, 2)),
         "cell_wall": np.zeros((n_cells, 3)),
         "wall_age": np.zeros(1, dtype=np.int64),
+        "bc_p_prev": np.zeros(n_conn),
     }
 
 
@@ -2162,8 +2167,7 @@ class NetworkBuilder:
             face_flux=np.zeros((n_faces, 4)),
             time_s=np.zeros(1),
             **_scratch(n_cells, n_v, n_c),
-            bc_slope=np.zeros((n_c, 2)),
-            bc_p_prev=np.zeros(n_c),
+            **_warm_start(n_cells, n_c),
         )
         return net, state
 

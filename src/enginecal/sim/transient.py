@@ -62,7 +62,6 @@ RPM_LIMITS = (400.0, 7500.0)
 # converged point's smallest scheduled step, warm_start["dt_fixed_s"]), not on the
 # crank-angle schedule of Engine.simulate: no bins
 _NO_SCHEDULE = np.zeros(0)
-_NO_SCHEDULE_MIN = np.zeros(0)
 """Speeds the transient plant accepts [rev/min]; below: stall, above: over-speed (an error)."""
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
@@ -456,7 +455,7 @@ class TransientEngine:
             self.theta, ev = EK.run_to_event(
                 net_args, state_args, par, self.cyl_i, cyl_f, kk, acc, eacc,
                 self.th_tab, ci_in, ci_out, ce_in, ce_out, th0, theta_stop, rec_theta, rec_p,
-                rec_n, 10**9, _NO_SCHEDULE, _NO_SCHEDULE_MIN)
+                rec_n, 10**9, _NO_SCHEDULE, _NO_SCHEDULE)
             th1 = self.theta
             dth = th1 - th0
             dt = dth / (6.0 * rpm)
